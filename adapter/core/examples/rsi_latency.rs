@@ -29,7 +29,9 @@ use reentry_core::cell::RsiSection;
 use reentry_core::frames::{Kuka, Transform};
 use reentry_core::robot::RobotModel;
 use reentry_core::stream::latency::{Histogram, Summary};
-use reentry_core::stream::{Control, Limits, Settings, Streamer, Target, run_blocking, run_tokio};
+use reentry_core::stream::{
+    Control, Limits, Settings, Streamer, Target, Wait, pin_to_cpu, run_thread, run_tokio,
+};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -42,6 +44,9 @@ struct Opts {
     rounds: u64,
     period: Duration,
     config: RsiConfig,
+    spin: Duration,
+    /// CPUs for the sender and for every server thread.
+    pin: Option<(usize, usize)>,
     json: bool,
 }
 
@@ -51,6 +56,8 @@ fn parse() -> anyhow::Result<Opts> {
         rounds: 10,
         period: Duration::ZERO,
         config: RsiConfig::adapter_default("127.0.0.1", 0),
+        spin: Duration::from_millis(10),
+        pin: Some((0, 1)),
         json: false,
     };
     let mut args = std::env::args().skip(1);
@@ -64,6 +71,17 @@ fn parse() -> anyhow::Result<Opts> {
                 let p = val()?;
                 let text = std::fs::read_to_string(&p).with_context(|| format!("reading {p}"))?;
                 o.config = RsiConfig::from_xml(&text).with_context(|| format!("parsing {p}"))?;
+            }
+            "--spin-us" => o.spin = Duration::from_micros(val()?.parse()?),
+            "--pin" => {
+                let v = val()?;
+                o.pin = match v.as_str() {
+                    "none" => None,
+                    _ => {
+                        let (a, b) = v.split_once(',').context("--pin SENDER,SERVER or none")?;
+                        Some((a.trim().parse()?, b.trim().parse()?))
+                    }
+                }
             }
             "--json" => o.json = true,
             other => bail!("unknown argument {other}"),
@@ -149,21 +167,45 @@ impl Sender {
 
 fn echo_server(
     stop: Arc<AtomicBool>,
+    wait: Wait,
+    cpu: Option<usize>,
 ) -> anyhow::Result<(SocketAddr, std::thread::JoinHandle<Histogram>)> {
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     sock.set_read_timeout(Some(Duration::from_millis(5)))?;
     let addr = sock.local_addr()?;
+    let spin = match wait {
+        Wait::Block => Duration::ZERO,
+        Wait::Spin(d) => d,
+    };
     let h = std::thread::spawn(move || {
+        if let Some(c) = cpu
+            && let Err(e) = pin_to_cpu(c)
+        {
+            eprintln!("echo: {e}");
+        }
         let mut hist = Histogram::new();
         let mut buf = vec![0u8; 65536];
+        // The same wait as the streamer's `run_thread`: spin for `spin` after the last
+        // datagram, else block.
+        let mut last = None::<Instant>;
+        let mut spinning = false;
         while !stop.load(Ordering::Relaxed) {
-            if let Ok((n, from)) = sock.recv_from(&mut buf) {
-                let t0 = Instant::now();
-                if let Some(b) = buf.get(..n)
-                    && sock.send_to(b, from).is_ok()
-                {
-                    hist.record(t0.elapsed());
+            let spin_now = last.is_some_and(|t| t.elapsed() < spin);
+            if spin_now != spinning && sock.set_nonblocking(spin_now).is_ok() {
+                spinning = spin_now;
+            }
+            match sock.recv_from(&mut buf) {
+                Ok((n, from)) => {
+                    let t0 = Instant::now();
+                    last = Some(t0);
+                    if let Some(b) = buf.get(..n)
+                        && sock.send_to(b, from).is_ok()
+                    {
+                        hist.record(t0.elapsed());
+                    }
                 }
+                Err(_) if spinning => std::hint::spin_loop(),
+                Err(_) => {}
             }
         }
         hist
@@ -192,9 +234,77 @@ fn streamer(config: &RsiConfig) -> anyhow::Result<Streamer> {
 #[derive(serde::Serialize)]
 struct Row {
     server: &'static str,
+    /// The echo this server is compared with (the same way of waiting).
+    baseline: &'static str,
     handling: Summary,
     round_trip: Summary,
     late_at_4ms: u64,
+}
+
+/// A server under test and what it returns when it stops.
+enum Running {
+    Echo(Arc<AtomicBool>, std::thread::JoinHandle<Histogram>),
+    Stream(
+        Arc<Control>,
+        std::thread::JoinHandle<anyhow::Result<reentry_core::stream::Report>>,
+    ),
+}
+
+struct Server {
+    name: &'static str,
+    baseline: &'static str,
+    running: Running,
+    sender: Sender,
+}
+
+fn pin(cpu: Option<usize>) -> anyhow::Result<()> {
+    if let Some(c) = cpu {
+        pin_to_cpu(c)?;
+    }
+    Ok(())
+}
+
+fn stream_thread(
+    config: &RsiConfig,
+    wait: Wait,
+    cpu: Option<usize>,
+) -> anyhow::Result<(SocketAddr, Running)> {
+    let sock = UdpSocket::bind("127.0.0.1:0")?;
+    let addr = sock.local_addr()?;
+    let ctl = Control::new();
+    let s = streamer(config)?;
+    let c = ctl.clone();
+    let h = std::thread::spawn(move || {
+        pin(cpu)?;
+        Ok(run_thread(&sock, s, &c, None, wait)?)
+    });
+    Ok((addr, Running::Stream(ctl, h)))
+}
+
+fn stream_tokio(config: &RsiConfig, cpu: Option<usize>) -> anyhow::Result<(SocketAddr, Running)> {
+    let std_sock = UdpSocket::bind("127.0.0.1:0")?;
+    std_sock.set_nonblocking(true)?;
+    let addr = std_sock.local_addr()?;
+    let ctl = Control::new();
+    let s = streamer(config)?;
+    let c = ctl.clone();
+    let h = std::thread::spawn(move || -> anyhow::Result<_> {
+        pin(cpu)?;
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()?;
+        rt.block_on(async move {
+            let sock = tokio::net::UdpSocket::from_std(std_sock)?;
+            Ok(run_tokio(&sock, s, &c, None).await?)
+        })
+    });
+    Ok((addr, Running::Stream(ctl, h)))
+}
+
+fn echo(wait: Wait, cpu: Option<usize>) -> anyhow::Result<(SocketAddr, Running)> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let (addr, h) = echo_server(stop.clone(), wait, cpu)?;
+    Ok((addr, Running::Echo(stop, h)))
 }
 
 fn main() -> anyhow::Result<()> {
@@ -202,37 +312,35 @@ fn main() -> anyhow::Result<()> {
     let sen = SenLayout::from_config(&o.config);
     let layout = RobLayout::from_config(&o.config);
 
-    let stop_echo = Arc::new(AtomicBool::new(false));
-    let (echo_addr, echo) = echo_server(stop_echo.clone())?;
-
-    let thread_sock = UdpSocket::bind("127.0.0.1:0")?;
-    let thread_addr = thread_sock.local_addr()?;
-    let thread_ctl = Control::new();
-    let s = streamer(&o.config)?;
-    let c = thread_ctl.clone();
-    let thread = std::thread::spawn(move || run_blocking(&thread_sock, s, &c, None));
-
-    let tokio_std = UdpSocket::bind("127.0.0.1:0")?;
-    tokio_std.set_nonblocking(true)?;
-    let tokio_addr = tokio_std.local_addr()?;
-    let tokio_ctl = Control::new();
-    let s = streamer(&o.config)?;
-    let c = tokio_ctl.clone();
-    let tokio = std::thread::spawn(move || -> anyhow::Result<_> {
-        let rt = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()?;
-        rt.block_on(async move {
-            let sock = tokio::net::UdpSocket::from_std(tokio_std)?;
-            Ok(run_tokio(&sock, s, &c, None).await?)
-        })
-    });
-
-    let mut senders = [
-        Sender::new("echo", echo_addr)?,
-        Sender::new("thread", thread_addr)?,
-        Sender::new("tokio", tokio_addr)?,
+    let (sender_cpu, server_cpu) = (o.pin.map(|p| p.0), o.pin.map(|p| p.1));
+    pin(sender_cpu)?;
+    let mut plan: Vec<(&'static str, &'static str, (SocketAddr, Running))> = vec![
+        ("echo", "echo", echo(Wait::Block, server_cpu)?),
+        (
+            "thread",
+            "echo",
+            stream_thread(&o.config, Wait::Block, server_cpu)?,
+        ),
+        ("tokio", "echo", stream_tokio(&o.config, server_cpu)?),
     ];
+    if !o.spin.is_zero() {
+        let w = Wait::Spin(o.spin);
+        plan.push(("echo-spin", "echo-spin", echo(w, server_cpu)?));
+        plan.push((
+            "thread-spin",
+            "echo-spin",
+            stream_thread(&o.config, w, server_cpu)?,
+        ));
+    }
+    let mut servers = Vec::new();
+    for (name, baseline, (addr, running)) in plan {
+        servers.push(Server {
+            name,
+            baseline,
+            running,
+            sender: Sender::new(name, addr)?,
+        });
+    }
     let pose = Cartesian::from_array([1825.0, 0.0, 2000.0, 0.0, 90.0, 0.0]);
     let mut state = RobState {
         rob_type: "KUKA".into(),
@@ -250,8 +358,9 @@ fn main() -> anyhow::Result<()> {
     let per_round = o.cycles / o.rounds;
     let started = Instant::now();
     for _round in 0..o.rounds {
-        for (i, s) in senders.iter_mut().enumerate() {
-            let check = (i > 0).then_some(&sen);
+        for srv in &mut servers {
+            let check = matches!(srv.running, Running::Stream(..)).then_some(&sen);
+            let s = &mut srv.sender;
             let mut next = Instant::now();
             for _ in 0..per_round {
                 // The controller's TCP creeps along y (0.2 mm per cycle, 50 mm/s).
@@ -272,77 +381,79 @@ fn main() -> anyhow::Result<()> {
     }
     let elapsed = started.elapsed();
 
-    // Stop the streamers: each needs one more datagram to carry its Stop.
-    thread_ctl.stop("benchmark done");
-    tokio_ctl.stop("benchmark done");
-    for s in senders.iter_mut().skip(1) {
-        // The server notices the request between datagrams: send until a Stop comes back.
-        let mut stopped = false;
-        for _ in 0..1000 {
-            s.ipoc += 4;
-            state.ipoc = s.ipoc;
-            out.clear();
-            layout.encode(&state, &mut out)?;
-            s.sock.send_to(&out, s.server)?;
-            let (n, _) = s.sock.recv_from(&mut buf)?;
-            if sen.decode(buf.get(..n).context("reply length")?)?.stop == Some(true) {
-                stopped = true;
-                break;
+    let mut rows = Vec::new();
+    for srv in servers {
+        let s = srv.sender;
+        let handling = match srv.running {
+            Running::Echo(stop, h) => {
+                stop.store(true, Ordering::Relaxed);
+                h.join()
+                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))?
+                    .summary()
             }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        if !stopped {
-            bail!("{}: no Stop after the stop request", s.name);
-        }
+            Running::Stream(ctl, h) => {
+                // A streamer notices the request between datagrams and needs one more
+                // to carry its Stop: send until a Stop comes back.
+                ctl.stop("benchmark done");
+                let mut s = s;
+                let mut stopped = false;
+                for _ in 0..1000 {
+                    s.ipoc += 4;
+                    state.ipoc = s.ipoc;
+                    out.clear();
+                    layout.encode(&state, &mut out)?;
+                    s.sock.send_to(&out, s.server)?;
+                    let (n, _) = s.sock.recv_from(&mut buf)?;
+                    if sen.decode(buf.get(..n).context("reply length")?)?.stop == Some(true) {
+                        stopped = true;
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                if !stopped {
+                    bail!("{}: no Stop after the stop request", srv.name);
+                }
+                let r = h
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))??;
+                if r.answered < o.cycles || r.malformed > 0 || r.end.is_none() {
+                    bail!("{}: the streamer misbehaved: {r:?}", srv.name);
+                }
+                rows.push(Row {
+                    server: srv.name,
+                    baseline: srv.baseline,
+                    handling: r.handling,
+                    round_trip: s.rtt.summary(),
+                    late_at_4ms: s.late,
+                });
+                continue;
+            }
+        };
+        rows.push(Row {
+            server: srv.name,
+            baseline: srv.baseline,
+            handling,
+            round_trip: s.rtt.summary(),
+            late_at_4ms: s.late,
+        });
     }
-    stop_echo.store(true, Ordering::Relaxed);
-    let echo_hist = echo
-        .join()
-        .map_err(|_| anyhow::anyhow!("echo thread panicked"))?;
-    let thread_rep = thread
-        .join()
-        .map_err(|_| anyhow::anyhow!("server thread panicked"))??;
-    let tokio_rep = tokio
-        .join()
-        .map_err(|_| anyhow::anyhow!("tokio thread panicked"))??;
-    for r in [&thread_rep, &tokio_rep] {
-        if r.answered < o.cycles || r.malformed > 0 || r.end.is_none() {
-            bail!("a streamer misbehaved: {r:?}");
-        }
-    }
-    let rows = [
-        Row {
-            server: "echo",
-            handling: echo_hist.summary(),
-            round_trip: senders[0].rtt.summary(),
-            late_at_4ms: senders[0].late,
-        },
-        Row {
-            server: "thread",
-            handling: thread_rep.handling,
-            round_trip: senders[1].rtt.summary(),
-            late_at_4ms: senders[1].late,
-        },
-        Row {
-            server: "tokio",
-            handling: tokio_rep.handling,
-            round_trip: senders[2].rtt.summary(),
-            late_at_4ms: senders[2].late,
-        },
-    ];
     if o.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
     println!(
-        "RSI latency on loopback: {} cycles per server in {} rounds, period {} µs, {:.1} s",
+        "RSI latency on loopback: {} cycles per server in {} rounds, period {} µs, spin {} µs, {}, {:.1} s",
         per_round * o.rounds,
         o.rounds,
         o.period.as_micros(),
+        o.spin.as_micros(),
+        o.pin.map_or("not pinned".to_string(), |(a, b)| format!(
+            "sender on CPU {a}, servers on CPU {b}"
+        )),
         elapsed.as_secs_f64()
     );
     println!(
-        "{:<8} {:>34} | {:>34} | {:>8}",
+        "{:<11} {:>34} | {:>34} | {:>8}",
         "server",
         "handling µs p50 / p99 / p99.9 / max",
         "round trip µs p50 / p99 / p99.9 / max",
@@ -356,21 +467,24 @@ fn main() -> anyhow::Result<()> {
     };
     for r in &rows {
         println!(
-            "{:<8} {:>34} | {:>34} | {:>8}",
+            "{:<11} {:>34} | {:>34} | {:>8}",
             r.server,
             f(&r.handling),
             f(&r.round_trip),
             r.late_at_4ms
         );
     }
-    let echo_p999 = rows[0].round_trip.p999_us.max(1e-9);
-    let echo_p50 = rows[0].round_trip.p50_us.max(1e-9);
-    for r in &rows[1..] {
+    for r in rows.iter().filter(|r| r.server != r.baseline) {
+        let Some(b) = rows.iter().find(|b| b.server == r.baseline) else {
+            continue;
+        };
         println!(
-            "{}: round trip / echo = {:.2} at p50, {:.2} at p99.9",
+            "{}: round trip / {} = {:.2} at p50, {:.2} at p99, {:.2} at p99.9",
             r.server,
-            r.round_trip.p50_us / echo_p50,
-            r.round_trip.p999_us / echo_p999
+            b.server,
+            r.round_trip.p50_us / b.round_trip.p50_us.max(1e-9),
+            r.round_trip.p99_us / b.round_trip.p99_us.max(1e-9),
+            r.round_trip.p999_us / b.round_trip.p999_us.max(1e-9)
         );
     }
     Ok(())

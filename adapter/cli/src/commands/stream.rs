@@ -21,7 +21,9 @@ use protocols::rsi::config::RsiConfig;
 use reentry_core::cell::Cell;
 use reentry_core::frames::Transform;
 use reentry_core::station::ReentryFile;
-use reentry_core::stream::{Control, EndReason, Mode, Report, Settings, Streamer, Target, bind};
+use reentry_core::stream::{
+    Control, EndReason, Mode, Report, Settings, Streamer, Target, Wait, bind,
+};
 use serde::Serialize;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -71,6 +73,15 @@ pub struct Args {
     /// Stop after this many seconds (sending `Stop`).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Busy-poll the socket while the controller is streaming (spin up to this many ms
+    /// after each datagram, then sleep until the next). Takes the kernel's wake-up off
+    /// every cycle at the price of one core kept busy; 0 (default) sleeps in `recv`.
+    #[arg(long, value_name = "MS", default_value_t = 0.0)]
+    pub busy_poll: f64,
+    /// Pin the RSI thread to this CPU (0-based), ideally one isolated from other work
+    /// (`isolcpus`); combine with `chrt -f 80` for real-time priority.
+    #[arg(long, value_name = "N")]
+    pub cpu: Option<usize>,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -153,6 +164,14 @@ fn serve(a: Args, bound: impl FnOnce(SocketAddr)) -> anyhow::Result<Out> {
         Some(s) => anyhow::bail!("--duration must be a number of seconds ≥ 0, got {s}"),
         None => None,
     };
+    let wait = match a.busy_poll {
+        0.0 => Wait::Block,
+        ms if ms.is_finite() && ms > 0.0 && ms <= 1000.0 => {
+            Wait::Spin(Duration::from_secs_f64(ms / 1000.0))
+        }
+        ms => anyhow::bail!("--busy-poll must be between 0 and 1000 ms, got {ms}"),
+    };
+    let cpu = a.cpu;
     let socket = bind(&listen)?;
     let local = socket.local_addr().context("RSI socket address")?;
     bound(local);
@@ -167,7 +186,10 @@ fn serve(a: Args, bound: impl FnOnce(SocketAddr)) -> anyhow::Result<Out> {
         // waits for Ctrl-C.
         let c = ctl.clone();
         let mut server = tokio::task::spawn_blocking(move || {
-            reentry_core::stream::run_blocking(&socket, streamer, &c, deadline)
+            if let Some(n) = cpu {
+                reentry_core::stream::pin_to_cpu(n)?;
+            }
+            reentry_core::stream::run_thread(&socket, streamer, &c, deadline, wait)
         });
         tokio::select! {
             r = &mut server => r,
@@ -217,11 +239,15 @@ fn print(o: &Out) {
             .map_or_else(|| "-".into(), |d| d.to_string()),
         r.controller_delay_increase
     );
-    let h = &r.handling;
-    println!(
-        "handling            p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
-        h.p50_us, h.p99_us, h.p999_us, h.max_us
-    );
+    for (label, h) in [
+        ("handling (to sent)", &r.handling),
+        ("compute (to written)", &r.compute),
+    ] {
+        println!(
+            "{label:<20}p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs",
+            h.p50_us, h.p99_us, h.p999_us, h.max_us
+        );
+    }
     let k = r.correction;
     println!(
         "correction          X {:.4} Y {:.4} Z {:.4} A {:.5} B {:.5} C {:.5}{}",
@@ -291,21 +317,98 @@ mod tests {
         p
     }
 
-    #[test]
-    fn streams_to_a_controller_until_the_duration_ends() {
-        let dir = tempfile::tempdir().unwrap();
-        let cell = dir.path().join("cell.toml");
-        std::fs::write(&cell, "name = \"t\"\n[rsi]\nlink_timeout_ms = 2000\n").unwrap();
-        let args = Args {
+    fn args(cell: PathBuf, correction: PathBuf) -> Args {
+        Args {
             cell,
-            correction: reentry_file(dir.path()),
+            correction,
             rsi_config: None,
             listen: Some("127.0.0.1:0".into()),
             frame: Frame::Product,
             mode: None,
             duration: Some(0.4),
+            busy_poll: 0.0,
+            cpu: None,
             json: true,
+        }
+    }
+
+    #[test]
+    fn streams_to_a_controller_until_the_duration_ends() {
+        streams_until_the_duration_ends(0.0);
+    }
+
+    #[test]
+    fn streams_the_same_when_busy_polling() {
+        // 10 ms of spinning after each datagram: the controller below sends every ~1 ms,
+        // so the server spins throughout, and falls back to sleeping at the end.
+        streams_until_the_duration_ends(10.0);
+    }
+
+    #[test]
+    fn parses_the_command_line() {
+        use crate::commands::{Cli, Command};
+        use clap::Parser;
+        let cli = Cli::try_parse_from([
+            "reentry",
+            "stream",
+            "--cell",
+            "c.toml",
+            "--correction",
+            "r.json",
+            "--busy-poll",
+            "8",
+            "--cpu",
+            "1",
+            "--mode",
+            "axis",
+        ])
+        .unwrap();
+        let Command::Stream(a) = cli.command else {
+            panic!("not stream")
         };
+        assert_eq!(
+            (a.busy_poll, a.cpu, a.mode),
+            (8.0, Some(1), Some(ModeArg::Axis))
+        );
+        assert_eq!(a.frame, Frame::Product);
+        let e = Cli::try_parse_from([
+            "reentry",
+            "stream",
+            "--cell",
+            "c",
+            "--correction",
+            "r",
+            "--cpu",
+            "-1",
+        ]);
+        assert_eq!(e.unwrap_err().exit_code(), 2);
+    }
+
+    #[test]
+    fn a_bad_busy_poll_is_refused_before_listening_and_a_bad_cpu_before_streaming() {
+        let dir = tempfile::tempdir().unwrap();
+        let cell = dir.path().join("cell.toml");
+        std::fs::write(&cell, "name = \"t\"\n").unwrap();
+        let correction = reentry_file(dir.path());
+        for ms in [-1.0, f64::NAN, 5000.0] {
+            let mut a = args(cell.clone(), correction.clone());
+            a.busy_poll = ms;
+            let e = serve(a, |_| panic!("listened")).unwrap_err().to_string();
+            assert!(e.contains("--busy-poll"), "{e}");
+        }
+        let mut a = args(cell, correction);
+        a.cpu = Some(100_000);
+        a.duration = Some(0.0);
+        let e = format!("{:#}", serve(a, |_| {}).unwrap_err());
+        assert!(e.contains("CPU 100000"), "{e}");
+    }
+
+    fn streams_until_the_duration_ends(busy_poll: f64) {
+        let dir = tempfile::tempdir().unwrap();
+        let cell = dir.path().join("cell.toml");
+        std::fs::write(&cell, "name = \"t\"\n[rsi]\nlink_timeout_ms = 2000\n").unwrap();
+        let mut args = args(cell, reentry_file(dir.path()));
+        args.busy_poll = busy_poll;
         let (tx, rx) = std::sync::mpsc::channel();
         let ctrl = std::thread::spawn(move || {
             let server: SocketAddr = rx.recv().unwrap();
@@ -366,6 +469,8 @@ mod tests {
         assert_eq!(v["frame"], "product");
         assert_eq!(v["end"]["kind"], "requested");
         assert!(v["handling"]["p999_us"].as_f64().is_some());
+        assert_eq!(v["compute"]["count"], v["handling"]["count"]);
+        assert!(r.compute.p50_us <= r.handling.p50_us, "{:?}", r.compute);
     }
 
     #[test]
@@ -373,16 +478,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let cell = dir.path().join("cell.toml");
         std::fs::write(&cell, "name = \"t\"\n").unwrap();
-        let args = Args {
-            cell,
-            correction: dir.path().join("nope.json"),
-            rsi_config: None,
-            listen: Some("127.0.0.1:0".into()),
-            frame: Frame::Robot,
-            mode: None,
-            duration: Some(0.0),
-            json: false,
-        };
+        let mut args = args(cell, dir.path().join("nope.json"));
+        args.frame = Frame::Robot;
+        args.duration = Some(0.0);
         let e = serve(args, |_| {}).unwrap_err().to_string();
         assert!(e.contains("nope.json"), "{e}");
     }

@@ -24,5 +24,5 @@ pub mod server;
 pub mod session;
 
 pub use correction::{Korr, Limits};
-pub use server::{Control, bind, run_blocking, run_tokio};
+pub use server::{Control, Wait, bind, pin_to_cpu, run_blocking, run_thread, run_tokio};
 pub use session::{Action, EndReason, Mode, Report, Settings, Streamer, Target};

@@ -1,17 +1,21 @@
 //! The UDP side of a stream: two servers around the same sans-IO [`Streamer`] — a
-//! dedicated OS thread on a blocking socket ([`run_blocking`], what `reentry stream` uses:
-//! it answered faster in the latency benchmark, see README "Live stream") and a tokio task
-//! ([`run_tokio`], kept for embedding in an async program and for the comparison).
+//! dedicated OS thread ([`run_thread`], what `reentry stream` uses: it answered as fast
+//! as or faster than tokio in the latency benchmark, see README "Live stream") and a tokio
+//! task ([`run_tokio`], kept for embedding in an async program and for the comparison).
 //!
 //! Each loop: receive a datagram, stamp the arrival, let the streamer write the reply into
-//! a reused buffer, send it to the sender, stamp the departure. Between datagrams (at most
-//! every [`POLL`]) it checks the [`Control`] handle (stop request, new ΔT), the deadline
-//! and the link timeout. The socket is the caller's (bind it with [`bind`]), so tests and
-//! the benchmark use port 0 on loopback.
+//! a reused buffer, stamp that, send it to the sender, stamp the departure. Between
+//! datagrams (at most every [`POLL`]) it checks the [`Control`] handle (stop request, new
+//! ΔT), the deadline and the link timeout.
 //!
-//! Not done here: no real-time scheduling or CPU pinning (that needs privileges and
-//! `unsafe`; on a cell PC use `chrt`/`taskset` around the process), no multi-controller
-//! fan-out.
+//! The thread server waits as [`Wait`] says: asleep in a blocking `recv` (default), or
+//! busy-polling while the controller streams ([`Wait::Spin`], one core kept busy, the
+//! kernel's wake-up taken off each cycle). [`pin_to_cpu`] keeps the thread on one core.
+//! The socket is the caller's (bind it with [`bind`]), so tests and the benchmark use
+//! port 0 on loopback.
+//!
+//! Not done here: no real-time scheduling class (that needs privileges; on a cell PC run
+//! the process under `chrt -f`, on an isolated core), no multi-controller fan-out.
 
 use super::session::{Action, Report, Streamer, Target};
 use crate::error::Error;
@@ -74,6 +78,21 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Pins the calling thread to CPU `cpu` (as numbered by the OS, 0-based), so the RSI
+/// thread does not migrate between cores and, with an isolated core (`isolcpus`), is not
+/// preempted by other work. Errors when the CPU does not exist or the OS refuses.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), Error> {
+    // Linux's CPU set holds CPUs 0..1024; the affinity crate panics beyond it.
+    if cpu < 1024 && core_affinity::set_for_current(core_affinity::CoreId { id: cpu }) {
+        Ok(())
+    } else {
+        Err(Error::Config(format!(
+            "cannot pin the RSI thread to CPU {cpu}: no such CPU, or not allowed \
+             (CPUs are numbered from 0)"
+        )))
+    }
+}
+
 /// Binds a UDP socket on `addr` (`ip:port`; port 0 picks a free one).
 pub fn bind(addr: &str) -> Result<std::net::UdpSocket, Error> {
     std::net::UdpSocket::bind(addr).map_err(|e| Error::io(format!("binding UDP {addr}"), e))
@@ -92,38 +111,82 @@ fn transient(e: &std::io::Error) -> bool {
     )
 }
 
+/// How the dedicated-thread server waits for the next datagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wait {
+    /// Sleep in a blocking `recv` (at most [`POLL`] at a time). Costs no CPU between
+    /// cycles; each datagram pays the kernel's wake-up of the thread (and, on a VM, of
+    /// an idle vCPU).
+    Block,
+    /// Busy-poll a non-blocking socket for up to this long after the last datagram, then
+    /// fall back to [`Wait::Block`] until the next one arrives. Spinning across a 4 ms
+    /// cycle keeps one core fully busy and takes the wake-up off the path; a window
+    /// shorter than the cycle saves CPU but only helps bursts.
+    Spin(Duration),
+}
+
 /// Serves `streamer` on a blocking `socket` in the calling thread until the stream ends
 /// (stop request, `deadline`, link loss, a limit) and returns its report.
+/// Same as [`run_thread`] with [`Wait::Block`].
 pub fn run_blocking(
+    socket: &std::net::UdpSocket,
+    streamer: Streamer,
+    control: &Control,
+    deadline: Option<Instant>,
+) -> Result<Report, Error> {
+    run_thread(socket, streamer, control, deadline, Wait::Block)
+}
+
+/// Serves `streamer` on `socket` in the calling thread, waiting for datagrams as `wait`
+/// says, until the stream ends (stop request, `deadline`, link loss, a limit); returns
+/// its report.
+pub fn run_thread(
     socket: &std::net::UdpSocket,
     mut streamer: Streamer,
     control: &Control,
     deadline: Option<Instant>,
+    wait: Wait,
 ) -> Result<Report, Error> {
     socket
         .set_read_timeout(Some(POLL))
         .map_err(|e| Error::io("setting the RSI socket's read timeout", e))?;
+    let spin = match wait {
+        Wait::Block => Duration::ZERO,
+        Wait::Spin(d) => d,
+    };
+    let mut spinning = false;
+    let mut last_rx: Option<Instant> = None;
     let mut buf = vec![0u8; protocols::rsi::MAX_DATAGRAM + 1];
     let mut out = Vec::with_capacity(2048);
     loop {
         control.apply(&mut streamer);
-        if deadline.is_some_and(|d| Instant::now() >= d) {
+        let now = Instant::now();
+        if deadline.is_some_and(|d| now >= d) {
             streamer.request_stop("end of the requested duration");
         }
-        if streamer.poll(Instant::now()) {
+        if streamer.poll(now) {
             break;
+        }
+        let spin_now = last_rx.is_some_and(|t| now.saturating_duration_since(t) < spin);
+        if spin_now != spinning {
+            socket
+                .set_nonblocking(spin_now)
+                .map_err(|e| Error::io("switching the RSI socket's blocking mode", e))?;
+            spinning = spin_now;
         }
         match socket.recv_from(&mut buf) {
             Ok((n, from)) => {
                 let t0 = Instant::now();
+                last_rx = Some(t0);
                 let Some(datagram) = buf.get(..n) else {
                     continue;
                 };
                 out.clear();
                 let action = streamer.handle(from, datagram, t0, &mut out);
                 if matches!(action, Action::Reply | Action::ReplyStop) {
+                    let t1 = Instant::now();
                     match socket.send_to(&out, from) {
-                        Ok(_) => streamer.on_sent(t0, Instant::now()),
+                        Ok(_) => streamer.on_sent(t0, t1, Instant::now()),
                         Err(_) => streamer.on_send_error(),
                     }
                 }
@@ -131,6 +194,7 @@ pub fn run_blocking(
                     break;
                 }
             }
+            Err(e) if e.kind() == ErrorKind::WouldBlock && spinning => std::hint::spin_loop(),
             Err(e) if transient(&e) => {}
             Err(e) => return Err(Error::io("receiving RSI datagrams", e)),
         }
@@ -181,8 +245,9 @@ pub async fn run_tokio(
         out.clear();
         let action = streamer.handle(from, datagram, t0, &mut out);
         if matches!(action, Action::Reply | Action::ReplyStop) {
+            let t1 = Instant::now();
             match socket.send_to(&out, from).await {
-                Ok(_) => streamer.on_sent(t0, Instant::now()),
+                Ok(_) => streamer.on_sent(t0, t1, Instant::now()),
                 Err(_) => streamer.on_send_error(),
             }
         }

@@ -282,6 +282,9 @@ pub struct Report {
     pub controller_delay_increase: u64,
     /// Time from datagram received to reply sent.
     pub handling: Summary,
+    /// The adapter's own share of `handling`: datagram received to reply written (parse,
+    /// correction, limits, `<Sen>`), without the kernel's `send`.
+    pub compute: Summary,
     /// The Cartesian correction in force (`RKorr`, or the flange correction in axis
     /// mode), `[X, Y, Z, A, B, C]`.
     pub correction: Korr,
@@ -327,6 +330,7 @@ pub struct Streamer {
     last_rx: Option<Instant>,
     phase: Phase,
     hist: Histogram,
+    compute: Histogram,
     report: Report,
 }
 
@@ -394,6 +398,7 @@ impl Streamer {
             controller_delay: None,
             controller_delay_increase: 0,
             handling: Histogram::new().summary(),
+            compute: Histogram::new().summary(),
             correction: ZERO,
             axis_correction: [0.0; 6],
             target: ZERO,
@@ -423,6 +428,7 @@ impl Streamer {
             last_rx: None,
             phase: Phase::Waiting,
             hist: Histogram::new(),
+            compute: Histogram::new(),
             report,
         })
     }
@@ -527,8 +533,11 @@ impl Streamer {
         self.is_ended()
     }
 
-    /// Records that the reply to a datagram received at `received` left at `sent`.
-    pub fn on_sent(&mut self, received: Instant, sent: Instant) {
+    /// Records that the reply to a datagram received at `received`, written by
+    /// [`Streamer::handle`] at `written`, left at `sent`.
+    pub fn on_sent(&mut self, received: Instant, written: Instant, sent: Instant) {
+        self.compute
+            .record(written.saturating_duration_since(received));
         let d = sent.saturating_duration_since(received);
         self.hist.record(d);
         if d > Duration::from_millis(u64::from(self.settings.cycle_ms)) {
@@ -816,6 +825,7 @@ impl Streamer {
         let mut r = self.report.clone();
         r.end = self.end_reason().cloned();
         r.handling = self.hist.summary();
+        r.compute = self.compute.summary();
         r.correction = self.correction();
         r.axis_correction = self.axis_correction();
         r.target = self.desired;

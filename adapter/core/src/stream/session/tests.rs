@@ -455,6 +455,7 @@ fn gaps_delay_and_late_replies_are_counted() {
         let a = s.handle(addr(CTRL), &b, now, &mut out);
         s.on_sent(
             now,
+            now + Duration::from_micros(10),
             now + Duration::from_micros(if ipoc == 20 { 4500 } else { 30 }),
         );
         a
@@ -469,6 +470,8 @@ fn gaps_delay_and_late_replies_are_counted() {
     assert_eq!(r.controller_delay_increase, 3);
     assert_eq!(r.late_replies, 1);
     assert_eq!(r.handling.count, 5);
+    assert_eq!(r.compute.count, 5);
+    assert!(r.compute.max_us < r.handling.p50_us, "{:?}", r.compute);
     assert_eq!((r.first_ipoc, r.last_ipoc), (Some(4), Some(36)));
 }
 
