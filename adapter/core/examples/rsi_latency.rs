@@ -1,24 +1,34 @@
 //! RSI latency benchmark on loopback: a fake controller sends `<Rob>` datagrams (the
-//! adapter's default RSI config, or `--config FILE`) and waits for each reply; three
-//! servers answer in the same run, interleaved in rounds so that machine load hits them
-//! alike:
+//! adapter's default RSI config, or `--config FILE`) and waits for each reply. Several
+//! servers answer in the same run:
 //!
 //! - `echo`: a bare UDP echo on a dedicated thread (the floor),
-//! - `thread`: [`reentry_core::stream::run_blocking`] — the streamer on a dedicated thread
-//!   with a blocking socket (what `reentry stream` uses),
-//! - `tokio`: [`reentry_core::stream::run_tokio`] on a current-thread tokio runtime.
+//! - `thread`: [`reentry_core::stream::run_thread`] with [`Wait::Block`] — the streamer on a
+//!   dedicated thread with a blocking socket (what `reentry stream` uses by default),
+//! - `tokio`: [`reentry_core::stream::run_tokio`] on a current-thread tokio runtime,
+//! - `echo-spin` and `thread-spin`: the echo and the streamer busy-polling
+//!   ([`Wait::Spin`], `reentry stream --busy-poll`), compared with each other.
 //!
 //! Reported per server: its own handling (datagram received → reply sent, measured inside
-//! the server) and the sender's round trip (before `send` → after `recv`), p50 / p99 /
-//! p99.9 / max, and the replies later than one RSI cycle (4 ms).
+//! the server), for streamers also the compute share (received → reply written, no
+//! `send`), and the sender's round trip (before `send` → after `recv`), p50 / p99 / p99.9 /
+//! max, and the replies later than one RSI cycle (4 ms); then each streamer against the
+//! issue's targets (handling p99.9 ≤ 50 µs, round trip ≤ 1.3× its echo, no late reply).
 //!
 //! ```text
 //! cargo run --release -p reentry-core --example rsi_latency -- [--cycles N] [--rounds R]
-//!     [--period-us P] [--config RSI.xml] [--json]
+//!     [--period-us P] [--spin-us S] [--pin SENDER,SERVER | --pin none] [--concurrent]
+//!     [--config RSI.xml] [--json]
 //! ```
-//! `--cycles` per server (default 100 000), split over `--rounds` (default 10);
-//! `--period-us 0` (default) sends the next datagram as soon as the reply is in, `4000`
-//! paces the sender like a controller (then 100 000 cycles take 400 s per server).
+//! - `--cycles` per server (default 100 000). By default the servers take turns, in
+//!   `--rounds` (default 10) interleaved rounds so machine load hits them alike;
+//!   `--concurrent` runs one sender thread per server, all at once (needs `--spin-us 0`).
+//! - `--period-us 0` (default) sends the next datagram as soon as the reply is in; `4000`
+//!   paces each sender like a controller (100 000 cycles then take 400 s).
+//! - `--spin-us` (default 10 000): the spin servers' window after each datagram; 0 leaves
+//!   them out.
+//! - `--pin` (default `0,1`): senders on one CPU, servers on another, so that every
+//!   datagram crosses cores as it would from a NIC, the same way for every server.
 
 use anyhow::{Context, bail};
 use protocols::Cartesian;
@@ -47,6 +57,7 @@ struct Opts {
     spin: Duration,
     /// CPUs for the sender and for every server thread.
     pin: Option<(usize, usize)>,
+    concurrent: bool,
     json: bool,
 }
 
@@ -58,6 +69,7 @@ fn parse() -> anyhow::Result<Opts> {
         config: RsiConfig::adapter_default("127.0.0.1", 0),
         spin: Duration::from_millis(10),
         pin: Some((0, 1)),
+        concurrent: false,
         json: false,
     };
     let mut args = std::env::args().skip(1);
@@ -83,12 +95,16 @@ fn parse() -> anyhow::Result<Opts> {
                     }
                 }
             }
+            "--concurrent" => o.concurrent = true,
             "--json" => o.json = true,
             other => bail!("unknown argument {other}"),
         }
     }
     if o.rounds == 0 || o.cycles < o.rounds {
         bail!("need --cycles ≥ --rounds ≥ 1");
+    }
+    if o.concurrent && !o.spin.is_zero() {
+        bail!("--concurrent needs --spin-us 0: spinning servers at once would share one CPU");
     }
     Ok(o)
 }
@@ -115,6 +131,36 @@ impl Sender {
             late: 0,
             ipoc: 1_000_000,
         })
+    }
+
+    /// `n` cycles, one every `period` (back to back when zero), with the controller's
+    /// TCP creeping along y (0.2 mm per cycle, 50 mm/s).
+    fn drive(
+        &mut self,
+        n: u64,
+        period: Duration,
+        layout: &RobLayout,
+        sen: Option<&SenLayout>,
+    ) -> anyhow::Result<()> {
+        let mut state = controller_state();
+        let (mut out, mut buf) = (Vec::with_capacity(2048), vec![0u8; 65536]);
+        let pose = state.rist.unwrap_or_default();
+        let mut next = Instant::now();
+        for _ in 0..n {
+            let y = ((self.ipoc / 4) % 5000) as f64 * 0.2;
+            let p = Cartesian { y, ..pose };
+            state.rist = Some(p);
+            state.rsol = Some(p);
+            self.cycle(layout, &mut state, &mut out, &mut buf, sen)?;
+            if !period.is_zero() {
+                next += period;
+                let now = Instant::now();
+                if next > now {
+                    std::thread::sleep(next - now);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// One cycle: encode, send, wait for the reply with this IPOC.
@@ -162,6 +208,22 @@ impl Sender {
             }
         }
         Ok(())
+    }
+}
+
+/// What the fake controller reports: the home pose, all values present.
+fn controller_state() -> RobState {
+    let pose = Cartesian::from_array([1825.0, 0.0, 2000.0, 0.0, 90.0, 0.0]);
+    RobState {
+        rob_type: "KUKA".into(),
+        rist: Some(pose),
+        rsol: Some(pose),
+        aipos: Some([0.0, -90.0, 90.0, 0.0, 90.0, 0.0]),
+        aspos: Some([0.0, -90.0, 90.0, 0.0, 90.0, 0.0]),
+        eipos: Some([0.0; 6]),
+        espos: Some([0.0; 6]),
+        delay: Some(0),
+        ..RobState::default()
     }
 }
 
@@ -237,6 +299,8 @@ struct Row {
     /// The echo this server is compared with (the same way of waiting).
     baseline: &'static str,
     handling: Summary,
+    /// The streamer's own share of `handling` (none for an echo).
+    compute: Option<Summary>,
     round_trip: Summary,
     late_at_4ms: u64,
 }
@@ -341,61 +405,60 @@ fn main() -> anyhow::Result<()> {
             sender: Sender::new(name, addr)?,
         });
     }
-    let pose = Cartesian::from_array([1825.0, 0.0, 2000.0, 0.0, 90.0, 0.0]);
-    let mut state = RobState {
-        rob_type: "KUKA".into(),
-        rist: Some(pose),
-        rsol: Some(pose),
-        aipos: Some([0.0, -90.0, 90.0, 0.0, 90.0, 0.0]),
-        aspos: Some([0.0, -90.0, 90.0, 0.0, 90.0, 0.0]),
-        eipos: Some([0.0; 6]),
-        espos: Some([0.0; 6]),
-        delay: Some(0),
-        ..RobState::default()
-    };
+    let mut state = controller_state();
     let mut out = Vec::with_capacity(2048);
     let mut buf = vec![0u8; 65536];
-    let per_round = o.cycles / o.rounds;
     let started = Instant::now();
-    for _round in 0..o.rounds {
-        for srv in &mut servers {
-            let check = matches!(srv.running, Running::Stream(..)).then_some(&sen);
-            let s = &mut srv.sender;
-            let mut next = Instant::now();
-            for _ in 0..per_round {
-                // The controller's TCP creeps along y (0.2 mm per cycle, 50 mm/s).
-                let y = ((s.ipoc / 4) % 5000) as f64 * 0.2;
-                let p = Cartesian { y, ..pose };
-                state.rist = Some(p);
-                state.rsol = Some(p);
-                s.cycle(&layout, &mut state, &mut out, &mut buf, check)?;
-                if !o.period.is_zero() {
-                    next += o.period;
-                    let now = Instant::now();
-                    if next > now {
-                        std::thread::sleep(next - now);
-                    }
-                }
+    if o.concurrent {
+        // One paced controller per server, all at once (each on the sender CPU).
+        std::thread::scope(|scope| -> anyhow::Result<()> {
+            let mut jobs = Vec::new();
+            for srv in &mut servers {
+                let check = matches!(srv.running, Running::Stream(..)).then(|| sen.clone());
+                let (layout, s) = (layout.clone(), &mut srv.sender);
+                let (n, period) = (o.cycles, o.period);
+                jobs.push(scope.spawn(move || -> anyhow::Result<()> {
+                    pin(sender_cpu)?;
+                    s.drive(n, period, &layout, check.as_ref())
+                }));
+            }
+            for j in jobs {
+                j.join()
+                    .map_err(|_| anyhow::anyhow!("a sender panicked"))??;
+            }
+            Ok(())
+        })?;
+    } else {
+        let per_round = o.cycles / o.rounds;
+        for _round in 0..o.rounds {
+            for srv in &mut servers {
+                let check = matches!(srv.running, Running::Stream(..)).then_some(&sen);
+                srv.sender.drive(per_round, o.period, &layout, check)?;
             }
         }
     }
     let elapsed = started.elapsed();
+    let total = if o.concurrent {
+        o.cycles
+    } else {
+        o.cycles / o.rounds * o.rounds
+    };
 
     let mut rows = Vec::new();
     for srv in servers {
-        let s = srv.sender;
-        let handling = match srv.running {
+        let mut s = srv.sender;
+        let (handling, compute) = match srv.running {
             Running::Echo(stop, h) => {
                 stop.store(true, Ordering::Relaxed);
-                h.join()
-                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))?
-                    .summary()
+                let hist = h
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))?;
+                (hist.summary(), None)
             }
             Running::Stream(ctl, h) => {
                 // A streamer notices the request between datagrams and needs one more
                 // to carry its Stop: send until a Stop comes back.
                 ctl.stop("benchmark done");
-                let mut s = s;
                 let mut stopped = false;
                 for _ in 0..1000 {
                     s.ipoc += 4;
@@ -416,23 +479,17 @@ fn main() -> anyhow::Result<()> {
                 let r = h
                     .join()
                     .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))??;
-                if r.answered < o.cycles || r.malformed > 0 || r.end.is_none() {
+                if r.answered < total || r.malformed > 0 || r.end.is_none() {
                     bail!("{}: the streamer misbehaved: {r:?}", srv.name);
                 }
-                rows.push(Row {
-                    server: srv.name,
-                    baseline: srv.baseline,
-                    handling: r.handling,
-                    round_trip: s.rtt.summary(),
-                    late_at_4ms: s.late,
-                });
-                continue;
+                (r.handling, Some(r.compute))
             }
         };
         rows.push(Row {
             server: srv.name,
             baseline: srv.baseline,
             handling,
+            compute,
             round_trip: s.rtt.summary(),
             late_at_4ms: s.late,
         });
@@ -442,13 +499,16 @@ fn main() -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "RSI latency on loopback: {} cycles per server in {} rounds, period {} µs, spin {} µs, {}, {:.1} s",
-        per_round * o.rounds,
-        o.rounds,
+        "RSI latency on loopback: {total} cycles per server {}, period {} µs, spin {} µs, {}, {:.1} s",
+        if o.concurrent {
+            "(servers at once, one sender each)".to_string()
+        } else {
+            format!("in {} rounds", o.rounds)
+        },
         o.period.as_micros(),
         o.spin.as_micros(),
         o.pin.map_or("not pinned".to_string(), |(a, b)| format!(
-            "sender on CPU {a}, servers on CPU {b}"
+            "senders on CPU {a}, servers on CPU {b}"
         )),
         elapsed.as_secs_f64()
     );
@@ -474,17 +534,35 @@ fn main() -> anyhow::Result<()> {
             r.late_at_4ms
         );
     }
+    for r in &rows {
+        if let Some(c) = &r.compute {
+            println!("{:<11} compute (to reply written) µs {}", r.server, f(c));
+        }
+    }
+    // The issue's targets, per streamer, against the echo waiting the same way.
     for r in rows.iter().filter(|r| r.server != r.baseline) {
         let Some(b) = rows.iter().find(|b| b.server == r.baseline) else {
             continue;
         };
+        let ratio = |a: f64, b: f64| a / b.max(1e-9);
+        let (r50, r999) = (
+            ratio(r.round_trip.p50_us, b.round_trip.p50_us),
+            ratio(r.round_trip.p999_us, b.round_trip.p999_us),
+        );
+        let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
         println!(
-            "{}: round trip / {} = {:.2} at p50, {:.2} at p99, {:.2} at p99.9",
+            "{}: handling p99.9 {:.1} µs (≤ 50: {}); round trip / {} {:.2} at p50, {:.2} at p99, {:.2} at p99.9 (≤ 1.3: {}); late {} vs {} for the echo (0: {})",
             r.server,
+            r.handling.p999_us,
+            verdict(r.handling.p999_us <= 50.0),
             b.server,
-            r.round_trip.p50_us / b.round_trip.p50_us.max(1e-9),
-            r.round_trip.p99_us / b.round_trip.p99_us.max(1e-9),
-            r.round_trip.p999_us / b.round_trip.p999_us.max(1e-9)
+            r50,
+            ratio(r.round_trip.p99_us, b.round_trip.p99_us),
+            r999,
+            verdict(r50 <= 1.3 && r999 <= 1.3),
+            r.late_at_4ms,
+            b.late_at_4ms,
+            verdict(r.late_at_4ms == 0)
         );
     }
     Ok(())
