@@ -5,15 +5,16 @@
 use anyhow::{Context, Result};
 use nalgebra::{Matrix6, Vector6};
 use reentry_core::cell::Cell;
+use reentry_core::frames::Kuka;
 use reentry_core::geometry::stats::f_quantile;
 use reentry_core::measure::MeasureError;
 use reentry_core::workflow::journal::Journal;
 use reentry_core::workflow::run::{
-    Devices, Frames, StageOptions, journal_path, measurements_path, run_calibrate, run_compensate,
-    run_validate,
+    Devices, Frames, StageOptions, TOOL_TOLERANCE_MM, ToolAction, journal_path, measurements_path,
+    run_calibrate, run_compensate, run_validate,
 };
 use reentry_core::workflow::{Progress, Silent, WorkflowError};
-use reentry_fixtures::mock::{Faults, MockController, MockHandle, MockOptions};
+use reentry_fixtures::mock::{EkiEndpoint, Faults, MockController, MockHandle, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
 use std::path::{Path, PathBuf};
@@ -131,6 +132,11 @@ async fn whole_workflow_recovers_the_correction_within_its_uncertainty() -> Resu
     let file = reentry_core::station::ReentryFile::load(&reentry)?;
     assert_eq!(file.validation.map(|v| v.errors_mm), Some(after.errors_mm));
     assert!(file.removed.is_empty(), "{:?}", file.removed);
+    // The controller had the cell's tool: checked, never written.
+    let tool = dev.tool_report().context("tool not checked")?;
+    assert_eq!(tool.action, ToolAction::Verified);
+    assert!(tool.difference_mm < 1e-4, "{tool:?}");
+    assert_eq!(mock.eki_stats().tool_writes, 0);
     drop(dev);
     mock.shutdown().await;
     Ok(())
@@ -198,8 +204,8 @@ fn journal_run(station: &Path) -> Result<String> {
 async fn an_eki_drop_in_a_sweep_loses_and_repeats_nothing() -> Result<()> {
     let (clean, clean_stats, clean_link) = calibrate_with_drop(None).await?;
     assert_eq!(clean_link.reconnects, 0);
-    // Messages: LAST, SET_TOOL, PTP_AXIS home, then the A1 sweep: the 8th message is the
-    // 5th A1 stop. Once with the command lost, once with its Ack lost.
+    // Messages: LAST, GET_POSE (the tool check), PTP_AXIS home, then the A1 sweep: the
+    // 8th message is the 5th A1 stop. Once with the command lost, once with its Ack lost.
     for lose_ack in [false, true] {
         let (got, stats, link) = calibrate_with_drop(Some((8, lose_ack))).await?;
         assert_eq!(link.reconnects, 1, "lose_ack {lose_ack}: {link:?}");
@@ -436,4 +442,127 @@ async fn an_implausible_correction_is_refused_unless_forced() -> Result<()> {
     drop(dev);
     mock.shutdown().await;
     Ok(())
+}
+
+/// The controller's TOOL_DATA[1] is the cell's tool moved 0.4 mm along the flange's Y and
+/// turned 0.05° (a tool taught elsewhere, or a cell file out of date).
+fn taught_elsewhere(cell: &Cell) -> Kuka {
+    Kuka {
+        y: cell.tool.y + 0.4,
+        a: cell.tool.a + 0.05,
+        ..cell.tool
+    }
+}
+
+/// A controller whose tool differs: refused before any motion unless the cell allows the
+/// write; allowed, the tool is written once per run, read back and reported, and a later
+/// stage (or run) only checks it. Both EKI endpoints: the Rust server and the generated
+/// KRL server in the interpreter (whose GET_POSE and SET_TOOL the check goes through).
+async fn tool_check(endpoint: EkiEndpoint) -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let builtin = panel::builtin_cell()?;
+    let taught = taught_elsewhere(&builtin);
+    let mo = MockOptions {
+        taught_tool: Some(taught),
+        eki_endpoint: endpoint,
+        ..MockOptions::default()
+    };
+    let mock = MockController::start(&builtin, &SimConfig::with_seed(7), mo).await?;
+    let (mut cell, file) = cell_for(&mock)?;
+    assert!(!cell.controller.set_tool, "the default must not write");
+    let station = dir.path().join("station.json");
+    let mut dev = Devices::connect(&cell, true, false).await?;
+    // (The KRL server's own start-up motion, `PTP $AXIS_ACT`, is over once the link's
+    // first LAST has been answered.)
+    let m0 = mock.eki_stats().motions;
+    let e = run_calibrate(
+        &cell,
+        &opts(&file, false),
+        &station,
+        2,
+        5,
+        &mut dev,
+        &Silent,
+    )
+    .await
+    .err()
+    .context("calibrated with the wrong tool on the controller")?;
+    let msg = e.to_string();
+    assert!(matches!(e, WorkflowError::Config(_)), "{msg}");
+    assert!(
+        msg.contains("TOOL_DATA[1]") && msg.contains("set_tool"),
+        "{msg}"
+    );
+    assert!(msg.contains("0.400 mm"), "{msg}");
+    assert_eq!(mock.eki_stats().motions, m0, "refused before moving");
+    assert_eq!(mock.eki_stats().tool_writes, 0, "{endpoint:?}");
+    assert!(!station.exists());
+    assert!(
+        !journal_path(&station, "calibrate").exists(),
+        "no journal left"
+    );
+    assert!(dev.tool_report().is_none());
+
+    // Allowed (same connection: the KRL server serves one client at a time).
+    cell.controller.set_tool = true;
+    run_calibrate(
+        &cell,
+        &opts(&file, false),
+        &station,
+        2,
+        5,
+        &mut dev,
+        &Silent,
+    )
+    .await?;
+    let report = dev.tool_report().context("tool not checked")?.clone();
+    assert_eq!(report.action, ToolAction::Written);
+    assert_eq!(report.tool, 1);
+    // What the controller had: read back through GET_POSE with the nominal model.
+    let had = taught.to_transform().translation.vector;
+    let got = report.controller.to_transform().translation.vector;
+    assert!((had - got).norm() < TOOL_TOLERANCE_MM / 10.0, "{report:?}");
+    assert!((report.difference_mm - 0.4).abs() < 0.01, "{report:?}");
+    assert!((report.difference_deg - 0.05).abs() < 1e-3, "{report:?}");
+    assert!(report.summary().contains("written"), "{}", report.summary());
+    assert_eq!(mock.eki_stats().tool_writes, 1);
+    if endpoint == EkiEndpoint::Rust {
+        let now = mock.controller().tools[1];
+        let want = cell.tool.to_transform();
+        assert!((now.translation.vector - want.translation.vector).norm() < 1e-6);
+    }
+    // The next stage checks again, finds the cell's tool and writes nothing; the run's
+    // report keeps the write.
+    let arm = reentry_core::workflow::Arm::of_cell(&cell)?;
+    let again = dev.ensure_tool(&cell, &arm).await?;
+    assert_eq!(again.action, ToolAction::Verified, "{again:?}");
+    assert!(again.difference_mm < 1e-3, "{again:?}");
+    run_validate(
+        &cell,
+        &opts(&file, false),
+        &station,
+        &Frames::Station,
+        "again",
+        2,
+        5,
+        &mut dev,
+        &Silent,
+    )
+    .await?;
+    assert_eq!(mock.eki_stats().tool_writes, 1, "written once");
+    let report = dev.tool_report().context("tool not checked")?;
+    assert_eq!(report.action, ToolAction::Written, "{report:?}");
+    drop(dev);
+    mock.shutdown().await;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_different_tool_on_the_controller_is_refused_or_written_once() -> Result<()> {
+    tool_check(EkiEndpoint::Rust).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_krl_server_reports_and_takes_the_tool() -> Result<()> {
+    tool_check(EkiEndpoint::Krl).await
 }

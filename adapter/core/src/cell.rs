@@ -98,6 +98,12 @@ pub struct ControllerSection {
     pub base: u8,
     /// `TOOL_DATA` index for the tool.
     pub tool: u8,
+    /// May the adapter write the cell's `tool` into `TOOL_DATA[tool]` (EKI `SET_TOOL`)?
+    /// Default `false`: every stage first reads the controller's tool back (GET_POSE at
+    /// standstill, with the nominal model) and refuses to run when it is not the cell's,
+    /// rather than rewrite a tool the controller's other programs use. With `true` it
+    /// writes the tool only when it differs, once per run, and says so.
+    pub set_tool: bool,
     /// Timeout of one EKI command, seconds (a motion can take long).
     pub command_timeout_s: f64,
     /// EKI receive buffer size (BUFFSIZE) in bytes.
@@ -115,6 +121,7 @@ impl Default for ControllerSection {
             rsi_timeout: 100,
             base: 1,
             tool: 1,
+            set_tool: false,
             command_timeout_s: 120.0,
             eki_buffer: 16384,
         }
@@ -176,7 +183,14 @@ pub struct CalibrationSection {
     pub home: [f64; 6],
     /// A1 sweep (angles of A1, the other joints at home).
     pub a1_sweep: Sweep,
-    /// A2 sweep (angles of A2, the other joints at home).
+    /// A2 sweep (angles of A2, the other joints at home). The default spans 90°
+    /// (−125..−35° in 5° steps: 5° inside the KR 500 R2830's −130° limit, and at −35°
+    /// the TCP of a 400 mm tool pointing down is still 0.5 m above the floor). The arc's
+    /// normal is the base's y axis, so its tilt sets the base's yaw; the tilt towards
+    /// the arc's mid radius is fixed only by the arc's sagitta R·(1 − cos(arc/2)), 0.09·R
+    /// on 50° and 0.29·R on 90°. With the sample cell's tracker the propagated yaw sd
+    /// is 0.0105° for −110..−60° (11 stops) and 0.0029° for the default; 3 m away at
+    /// the product 0.01° is 0.5 mm.
     pub a2_sweep: Sweep,
     /// Product features: nominal coordinates in {P} (points CSV).
     pub features: PathBuf,
@@ -196,9 +210,9 @@ impl Default for CalibrationSection {
                 points: 17,
             },
             a2_sweep: Sweep {
-                from_deg: -110.0,
-                to_deg: -60.0,
-                points: 11,
+                from_deg: -125.0,
+                to_deg: -35.0,
+                points: 19,
             },
             features: PathBuf::from("features.csv"),
             validation_poses: 50,

@@ -153,6 +153,12 @@ pub enum Op {
         frame: Cartesian,
     },
     /// `SET_TOOL`: write `TOOL_DATA[tool]` (in the flange frame).
+    ///
+    /// It overwrites a tool the controller's other programs may use, so the adapter
+    /// sends it only when the cell file allows it (`controller.set_tool = true`, default
+    /// `false`) and the controller's tool differs from the cell's: at most once per run.
+    /// It learns the controller's tool from a `GET_POSE` at standstill (the reported TCP
+    /// against the nominal flange pose of the reported axes) — no message of its own.
     SetTool {
         /// Tool number 1..16.
         tool: u8,

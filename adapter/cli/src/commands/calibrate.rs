@@ -2,7 +2,10 @@
 //! [--json]`: the initial calibration against the cell's controller and tracker (A1 and A2
 //! sweeps, product features), then validation at N poses (paper eq. 22) and the rehearsal
 //! (the scanner scans the reference holes once, for the compensation's honest predicted
-//! error; `--no-rehearsal` skips it) → station.json.
+//! error; `--no-rehearsal` skips it) → station.json. Before anything moves, the
+//! controller's `TOOL_DATA[controller.tool]` is checked against the cell's `tool`: a
+//! different tool refuses the run unless `controller.set_tool = true` (then it is written
+//! once and the output says so).
 //!
 //! Also holds what the workflow commands share: the indicatif progress bars, the tokio
 //! runtime, the frame and statistics formatting.
@@ -13,7 +16,7 @@ use reentry_core::cell::Cell;
 use reentry_core::frames::Kuka;
 use reentry_core::station::{StationFile, Stats};
 use reentry_core::workflow::Progress;
-use reentry_core::workflow::run::{Devices, StageOptions, journal_path, run_calibrate};
+use reentry_core::workflow::run::{Devices, StageOptions, ToolReport, journal_path, run_calibrate};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -57,17 +60,18 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     note_resume(&journal_path(&a.station, "calibrate"), a.fresh);
     let bars = Bars::new(a.json);
-    let station = runtime()?.block_on(async {
+    let (station, tool) = runtime()?.block_on(async {
         let mut dev = Devices::connect(&cell, true, !a.no_rehearsal).await?;
-        run_calibrate(&cell, &opts, &a.station, poses, seed, &mut dev, &bars).await
+        let s = run_calibrate(&cell, &opts, &a.station, poses, seed, &mut dev, &bars).await?;
+        anyhow::Ok((s, dev.tool_report().cloned()))
     })?;
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&station_json(&station, &a.station))?
-        );
+        let mut out = station_json(&station, &a.station);
+        out["tool"] = serde_json::to_value(&tool)?;
+        println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         print_station(&station, &a.station);
+        print_tool(tool.as_ref());
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -130,6 +134,13 @@ pub(crate) fn print_station(s: &StationFile, path: &Path) {
             r.validation.len()
         ),
         None => println!("rehearsal           none: compensations predict from the fit alone"),
+    }
+}
+
+/// What the stage did about the controller's tool.
+pub(crate) fn print_tool(t: Option<&ToolReport>) {
+    if let Some(t) = t {
+        println!("tool                {}", t.summary());
     }
 }
 

@@ -23,7 +23,7 @@ use reentry_core::plot::{PALETTE, Plot, RefLine, Series};
 use reentry_core::points::read_holes;
 use reentry_core::station::{Prediction, Stats, Validation};
 use reentry_core::workflow::run::{
-    Devices, Frames, StageOptions, run_calibrate, run_compensate, run_validate,
+    Devices, Frames, StageOptions, ToolReport, run_calibrate, run_compensate, run_validate,
 };
 use reentry_fixtures::krl_host::{DrillOptions, DrillReport, MeanMax, run_drilling, sources_of};
 use reentry_fixtures::mock::{EkiEndpoint, MockController, MockOptions};
@@ -106,6 +106,9 @@ struct Summary {
     /// absolute accuracy (eq. 22 max) plus the 95 % error of ΔT at the work holes.
     krl_executed_bound_mm: f64,
     validation_poses: usize,
+    /// The controller's tool against the cell's: checked (the mock has the cell's tool),
+    /// never written.
+    tool: Option<ToolReport>,
     wall_time_s: f64,
     out: String,
 }
@@ -136,7 +139,7 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
     let vseed = cell.calibration.validation_seed;
     let bars = Bars::new(a.json);
     let rt = runtime()?;
-    let (initial, before, after, dt, truth, needed, predicted) = rt.block_on(async {
+    let (initial, before, after, dt, truth, needed, predicted, tool) = rt.block_on(async {
         let eki_endpoint = match a.eki {
             Endpoint::Krl => EkiEndpoint::Krl,
             Endpoint::Rust => EkiEndpoint::Rust,
@@ -200,6 +203,7 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
         let b_t_p = reentry_core::station::StationFile::load(&station_path)?
             .product_in_base(&station_path)?;
         let needed = mock.truth().product_in_current_base() * b_t_p.inverse();
+        let tool = dev.tool_report().cloned();
         drop(dev);
         mock.shutdown().await;
         anyhow::Ok((
@@ -214,6 +218,7 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
                 comp.fit_max_error_95_mm,
                 comp.file.prediction,
             ),
+            tool,
         ))
     })?;
     let (predicted, fit_predicted, prediction) = predicted;
@@ -239,6 +244,7 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
         krl_executed_error_mm: krl_executed,
         krl_executed_bound_mm: initial.error_mm.max + fit_predicted,
         validation_poses: poses,
+        tool,
         wall_time_s: t0.elapsed().as_secs_f64(),
         out: out.display().to_string(),
     };
@@ -466,6 +472,9 @@ fn print_table(s: &Summary, truth_dt: &Transform) {
         t.z,
         truth_dt.rotation.angle().to_degrees()
     );
+    if let Some(t) = &s.tool {
+        println!("{}", t.summary());
+    }
     println!(
         "{} validation poses; wall time {:.1} s; results in {}",
         s.validation_poses, s.wall_time_s, s.out

@@ -4,7 +4,7 @@
 //! goes to ΔT·B_T_P·P_p and the result is also stored in reentry.json; without, to
 //! B_T_P·P_p (the calibration's figure, or the uncompensated one after a re-entry).
 
-use super::calibrate::{Bars, note_resume, runtime, stats};
+use super::calibrate::{Bars, note_resume, print_tool, runtime, stats};
 use reentry_core::cell::Cell;
 use reentry_core::workflow::run::{Devices, Frames, StageOptions, journal_path, run_validate};
 use serde_json::json;
@@ -55,15 +55,21 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         a.fresh,
     );
     let bars = Bars::new(a.json);
-    let v = runtime()?.block_on(async {
+    let (v, tool) = runtime()?.block_on(async {
         let mut dev = Devices::connect(&cell, true, false).await?;
-        run_validate(
+        let v = run_validate(
             &cell, &opts, &a.station, &frames, label, poses, seed, &mut dev, &bars,
         )
-        .await
+        .await?;
+        anyhow::Ok((v, dev.tool_report().cloned()))
     })?;
     if a.json {
-        let out = json!({ "frames": label, "error_mm": v.error_mm, "errors_mm": v.errors_mm });
+        let out = json!({
+            "frames": label,
+            "error_mm": v.error_mm,
+            "errors_mm": v.errors_mm,
+            "tool": tool,
+        });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(
@@ -71,6 +77,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             stats(&v.error_mm),
             v.errors_mm.len()
         );
+        print_tool(tool.as_ref());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -9,6 +9,15 @@
 //! T tool (TCP). The controller only knows its nominal kinematics: every pose it reports
 //! or executes is a nominal-model pose.
 //!
+//! **The tool.** Every Cartesian target, and every pose the controller reports, is its
+//! `TOOL_DATA[controller.tool]`; the workflow plans with the cell's `tool`, so the two
+//! must agree. Before a stage moves anything, [`run::Devices::ensure_tool`] reads the
+//! controller's tool back (one GET_POSE: the reported TCP against the nominal flange pose
+//! of the reported axes) and compares it with the cell's (within
+//! [`run::TOOL_TOLERANCE_MM`] / [`run::TOOL_TOLERANCE_DEG`]). A different tool refuses
+//! the stage unless the cell says `controller.set_tool = true`; then it is written
+//! (SET_TOOL) once, read back, and reported. The stages themselves never write it.
+//!
 //! **Calibrate** ([`calibrate()`]): PTP_AXIS to `calibration.home`; the A1 sweep
 //! (`calibration.a1_sweep` angles of A1, the other joints at home), then the A2 sweep —
 //! every stop checked against the joint limits before the first motion. At each stop the
@@ -205,8 +214,9 @@ pub(crate) struct Mover<'a> {
 }
 
 impl<'a> Mover<'a> {
-    /// A mover that first writes the cell's tool into `TOOL_DATA` (the number the link
-    /// commands with) and sends the arm home.
+    /// A mover that sends the arm home. It never writes the controller's tool: the
+    /// stages assume `TOOL_DATA[controller.tool]` is the cell's tool, which
+    /// [`run::Devices::ensure_tool`] checks (and writes only when the cell allows it).
     pub(crate) async fn home(link: &'a mut EkiLink, arm: &'a Arm) -> Result<Self, WorkflowError> {
         arm.robot
             .check_limits(&arm.home)
@@ -214,9 +224,6 @@ impl<'a> Mover<'a> {
                 what: "home pose".into(),
                 reason: e.to_string(),
             })?;
-        let tool = link.tool();
-        link.set_tool(tool, &Kuka::from_transform(&arm.tool))
-            .await?;
         link.ptp_axis(&arm.home).await?;
         Ok(Self {
             link,

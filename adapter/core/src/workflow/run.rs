@@ -9,6 +9,11 @@
 //! next run of the same stage with the same inputs resumes from it (`fresh` discards it).
 //! Reference-hole scans resume only within [`MAX_SCAN_RESUME_AGE`] (the platform may
 //! have moved since; nothing in the inputs says so).
+//!
+//! The tool: every stage starts with [`Devices::ensure_tool`] — the controller's
+//! `TOOL_DATA[controller.tool]` read back and compared with the cell's `tool`, written
+//! only when they differ and the cell allows it (`controller.set_tool`); a refusal comes
+//! before any motion and leaves no output.
 
 use super::compensate::scan_holes;
 use super::journal::Journal;
@@ -19,8 +24,9 @@ use super::{
     calibrate, compensate, validate,
 };
 use crate::cell::Cell;
-use crate::eki::{EkiLink, LinkOptions};
+use crate::eki::{Command, EkiError, EkiLink, LinkOptions};
 use crate::error::Error;
+use crate::frames::{Kuka, Transform};
 use crate::measure::Instrument;
 use crate::points::{Hole, read_holes, read_points};
 use crate::station::{
@@ -38,6 +44,95 @@ pub struct Devices {
     pub tracker: Option<Instrument>,
     /// The scanner, when the stage needs one.
     pub scanner: Option<Instrument>,
+    /// What [`Self::ensure_tool`] found: its write, if it wrote, else its last check.
+    tool: Option<ToolReport>,
+}
+
+/// The controller's tool counts as the cell's when its TCP lies within this of the
+/// cell's, mm (the read-back itself is good to ~1e-4 mm: 6 decimals, KRL's 32-bit REAL).
+pub const TOOL_TOLERANCE_MM: f64 = 0.01;
+/// ... and its orientation within this, degrees.
+pub const TOOL_TOLERANCE_DEG: f64 = 0.001;
+
+/// What a run did about the controller's tool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ToolAction {
+    /// The controller's tool is the cell's: nothing written.
+    Verified,
+    /// It was not, and the cell allows writing it: SET_TOOL, read back.
+    Written,
+}
+
+/// The controller's tool against the cell's ([`Devices::ensure_tool`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ToolReport {
+    /// `TOOL_DATA` index (`controller.tool`).
+    pub tool: u8,
+    /// What was done.
+    pub action: ToolAction,
+    /// The controller's tool as read before anything was written (flange → TCP).
+    pub controller: Kuka,
+    /// Distance of its TCP from the cell's, mm.
+    pub difference_mm: f64,
+    /// Angle between its orientation and the cell's, degrees.
+    pub difference_deg: f64,
+}
+
+impl ToolReport {
+    /// One line for the operator.
+    pub fn summary(&self) -> String {
+        match self.action {
+            ToolAction::Verified => format!(
+                "TOOL_DATA[{}] on the controller is the cell's tool ({:.4} mm / {:.5}°): not written",
+                self.tool, self.difference_mm, self.difference_deg
+            ),
+            ToolAction::Written => format!(
+                "TOOL_DATA[{}] was {} ({:.3} mm / {:.4}° from the cell's tool): written with the cell's tool (controller.set_tool = true)",
+                self.tool,
+                kuka_text(&self.controller),
+                self.difference_mm,
+                self.difference_deg
+            ),
+        }
+    }
+}
+
+fn kuka_text(k: &Kuka) -> String {
+    format!(
+        "X {:.3} Y {:.3} Z {:.3} A {:.4} B {:.4} C {:.4}",
+        k.x, k.y, k.z, k.a, k.b, k.c
+    )
+}
+
+/// The controller's tool (flange_T_tool) as its GET_POSE shows it at standstill: the TCP
+/// it reports against the nominal model's flange pose of the axes it reports.
+async fn controller_tool(link: &mut EkiLink, arm: &Arm) -> Result<Transform, WorkflowError> {
+    let r = link.command(Command::GetPose).await?;
+    match (r.pos, r.axis) {
+        (Some(pos), Some(axis)) => Ok(arm.robot.fk(&axis).inverse() * pos.to_transform()),
+        _ => Err(EkiError::Protocol {
+            peer: link.peer().to_string(),
+            reason: format!(
+                "Ack {} to GET_POSE lacks Pos or Axis: the tool cannot be checked",
+                r.id
+            ),
+        }
+        .into()),
+    }
+}
+
+/// (TCP distance mm, orientation angle degrees) between two tools.
+fn tool_difference(a: &Transform, b: &Transform) -> (f64, f64) {
+    let d = a.inverse() * b;
+    (
+        (a.translation.vector - b.translation.vector).norm(),
+        d.rotation.angle().to_degrees(),
+    )
+}
+
+fn same_tool(d: (f64, f64)) -> bool {
+    d.0 <= TOOL_TOLERANCE_MM && d.1 <= TOOL_TOLERANCE_DEG
 }
 
 impl Devices {
@@ -56,7 +151,74 @@ impl Devices {
             link,
             tracker,
             scanner,
+            tool: None,
         })
+    }
+
+    /// Make sure `TOOL_DATA[controller.tool]` is the cell's tool before anything moves
+    /// (see the module docs): read it back; the same (within [`TOOL_TOLERANCE_MM`] and
+    /// [`TOOL_TOLERANCE_DEG`]): nothing written; different: refused, unless the cell says
+    /// `controller.set_tool = true` — then SET_TOOL with the cell's tool, read back again
+    /// (refused when it still differs: the controller's kinematic model is then not the
+    /// nominal one, and the check cannot work). Every stage checks again (one GET_POSE,
+    /// nothing moves), so a tool changed on the pendant between stages is caught and a
+    /// tool written once is found right afterwards: at most one write per run.
+    pub async fn ensure_tool(
+        &mut self,
+        cell: &Cell,
+        arm: &Arm,
+    ) -> Result<ToolReport, WorkflowError> {
+        let n = cell.controller.tool;
+        let before = controller_tool(&mut self.link, arm).await?;
+        let d = tool_difference(&before, &arm.tool);
+        let controller = Kuka::from_transform(&before);
+        let cell_text = kuka_text(&cell.tool);
+        let action = if same_tool(d) {
+            ToolAction::Verified
+        } else if !cell.controller.set_tool {
+            let flange = if n == 0 {
+                " (tool 0 is the bare flange)"
+            } else {
+                ""
+            };
+            return Err(WorkflowError::Config(format!(
+                "TOOL_DATA[{n}] on the controller is {}{flange}, the cell's tool is {cell_text}: {:.3} mm / {:.4}° apart, so every target and every reported pose would be off. Correct `tool` in the cell file or teach the tool on the controller; `controller.set_tool = true` lets the adapter overwrite it",
+                kuka_text(&controller),
+                d.0,
+                d.1
+            )));
+        } else {
+            self.link.set_tool(n, &cell.tool).await?;
+            let after = tool_difference(&controller_tool(&mut self.link, arm).await?, &arm.tool);
+            if !same_tool(after) {
+                return Err(WorkflowError::Config(format!(
+                    "after SET_TOOL of TOOL_DATA[{n}] the controller's TCP is still {:.3} mm / {:.4}° from the cell's tool: its kinematic model is not the nominal one (the adapter reads the tool back with it), or it did not take the tool",
+                    after.0, after.1
+                )));
+            }
+            ToolAction::Written
+        };
+        let report = ToolReport {
+            tool: n,
+            action,
+            controller,
+            difference_mm: d.0,
+            difference_deg: d.1,
+        };
+        match action {
+            ToolAction::Verified => tracing::info!(tool = n, "{}", report.summary()),
+            ToolAction::Written => tracing::warn!(tool = n, "{}", report.summary()),
+        }
+        if !matches!(&self.tool, Some(r) if r.action == ToolAction::Written) {
+            self.tool = Some(report.clone());
+        }
+        Ok(report)
+    }
+
+    /// What [`Self::ensure_tool`] found over this connection: its write, if it wrote,
+    /// else its last check (`None` before the first stage).
+    pub fn tool_report(&self) -> Option<&ToolReport> {
+        self.tool.as_ref()
     }
 
     fn tracker(&mut self) -> Result<(&mut EkiLink, &mut Instrument), WorkflowError> {
@@ -179,6 +341,7 @@ pub async fn run_calibrate(
         inputs.push(("reference_holes", ref_path.as_path()));
     }
     let provenance = Provenance::now(&inputs)?;
+    dev.ensure_tool(cell, &arm).await?;
     ensure_dir(station_path)?;
     let stage = "calibrate";
     let run = run_id(stage, &provenance, &format!("{poses};{seed}"));
@@ -288,6 +451,7 @@ pub async fn run_validate(
     };
     let refs: Vec<(&str, &Path)> = inputs.iter().map(|(r, p)| (*r, p.as_path())).collect();
     let provenance = Provenance::now(&refs)?;
+    dev.ensure_tool(cell, &arm).await?;
     let stage = format!("validate-{label}");
     let run = run_id(&stage, &provenance, &format!("{poses};{seed}"));
     let mut journal = open_journal(&result_path, &stage, &run, opts.fresh)?;
@@ -364,6 +528,7 @@ pub async fn run_compensate(
         ("reference_holes", ref_path.as_path()),
         ("work_holes", work_path.as_path()),
     ])?;
+    dev.ensure_tool(cell, &arm).await?;
     ensure_dir(out)?;
     let stage = "compensate";
     let run = run_id(stage, &provenance, "");
