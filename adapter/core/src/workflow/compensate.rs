@@ -48,6 +48,9 @@ pub struct Compensation {
     /// The largest 95 % error of ΔT alone (the fit's uncertainty, no arm error) over the
     /// work holes, mm: `predicted_max_error_95_mm` of a station without a rehearsal.
     pub fit_max_error_95_mm: f64,
+    /// The rehearsal model behind `predicted_max_error_95_mm` (`None`: fit only); its
+    /// [`RehearsalModel::predicted_95`] is the per-hole figure.
+    pub model: Option<RehearsalModel>,
 }
 
 /// Journal stage of the reference-hole scans.
@@ -196,7 +199,7 @@ pub async fn compensate(
             .fold(0.0_f64, f64::max),
         None => fit_only,
     };
-    let prediction = match model {
+    let prediction = match &model {
         Some(_) => Prediction::Rehearsal,
         None => Prediction::FitOnly,
     };
@@ -232,6 +235,7 @@ pub async fn compensate(
         correction: dt,
         fit,
         fit_max_error_95_mm: fit_only,
+        model,
     })
 }
 
