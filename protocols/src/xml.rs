@@ -419,7 +419,33 @@ impl Node {
     }
 }
 
+/// Whether `name` is an XML element or attribute name as our formats use them: not empty,
+/// a letter, `_` or `:` (or any non-ASCII character) first, then also digits, `-` and `.`.
+/// quick-xml does not check names (it reads `<\t/>` as an element named ""), and a name
+/// we accept must survive our own encoder and decoder.
+pub(crate) fn is_xml_name(name: &str) -> bool {
+    let name = name.as_bytes();
+    let start = |c: u8| c.is_ascii_alphabetic() || c == b'_' || c == b':' || c >= 0x80;
+    match name.split_first() {
+        Some((&first, rest)) => {
+            start(first)
+                && rest
+                    .iter()
+                    .all(|&c| start(c) || c.is_ascii_digit() || c == b'-' || c == b'.')
+        }
+        None => false,
+    }
+}
+
+/// The error for an element whose name is not an XML name.
+pub(crate) fn bad_name(name: &str) -> String {
+    format!("element name {name:?} is not an XML name")
+}
+
 fn node_from_start(e: &BytesStart<'_>) -> Result<Node, String> {
+    if !is_xml_name(e.name().as_ref()) {
+        return Err(bad_name(e.name().as_ref()));
+    }
     let mut node = Node {
         name: e.name().as_ref().to_owned(),
         ..Node::default()

@@ -345,13 +345,25 @@ where
             }
         }
     }
+    let named = |e: &BytesStart<'_>| -> Result<(), DatagramError> {
+        match crate::xml::is_xml_name(e.name().as_ref()) {
+            true => Ok(()),
+            false => Err(DatagramError::NotXml(crate::xml::bad_name(
+                e.name().as_ref(),
+            ))),
+        }
+    };
     loop {
         match r.read_event().map_err(|e| xml_err(&r, e))? {
-            Event::Empty(e) => f(Item::Child(Child {
-                start: e,
-                text: None,
-            }))?,
+            Event::Empty(e) => {
+                named(&e)?;
+                f(Item::Child(Child {
+                    start: e,
+                    text: None,
+                }))?
+            }
             Event::Start(e) => {
+                named(&e)?;
                 let text = read_child_text(&mut r)?;
                 f(Item::Child(Child {
                     start: e,
