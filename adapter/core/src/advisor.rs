@@ -885,6 +885,24 @@ pub fn prediction_quantile(sorted: &[f64], p: f64) -> f64 {
 /// what changed in the readings since the rehearsal (noise, repeatability, an outlier)
 /// gives σ_n = √(Σ‖r_i − r⁰_i‖² / (2(3m − 6))) from the fit's residual vectors, and the
 /// fit's TRE rescaled to σ_n is its effect at a hole: r(x) = √(Q² + tr TRE_n(x)).
+///
+/// What the radius covers, and what it does not:
+/// - Holes drilled in the arm configuration (KUKA Status: shoulder, elbow, wrist side) of
+///   the validation poses. The arm's error is a different field in each configuration
+///   (tenths of a mm apart at the same TCP pose), and Q has seen only the validation's.
+///   A drilling program keeps the configuration it starts in (LIN keeps Status), so the
+///   validation has to be measured in that one; holes drilled with the wrist flipped
+///   against the validation are covered far less often (README "Demo").
+/// - The error as the eq. 23 validation measures it: e⁰ carries the tracker's reading
+///   noise and the product frame's error, which the true drilling error does not, and
+///   r adds the re-entry fit's TRE to a Q that holds the rehearsal fit's own; for the
+///   true error at a drilled hole r errs on the safe side (the demo's seeds 1–10: 99.2 %
+///   of the executed holes, `cargo run -p reentry-fixtures --example krl_coverage`).
+/// - A share over the holes, not a bound per hole: Q is one value for the panel, so
+///   holes where the compensated error is larger (far from the reference holes) are
+///   covered less often than the others, and the share of one station's holes within
+///   r scatters from station to station with sd √(0.95·0.05/(n + 2)) ≈ 3 % for n = 50
+///   validation poses (the coverage of the order statistic of rank 0.95·(n + 1)).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RehearsalModel {
     /// Q: the 95 % prediction quantile of the rehearsed compensated errors ‖e⁰_j‖, mm.

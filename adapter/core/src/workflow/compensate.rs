@@ -185,7 +185,8 @@ pub async fn compensate(
     }
     // Over the work holes (the study predicts at its validation poses, a sample of them):
     // with the rehearsal each hole's figure is √(Q² + tr TRE_n), the largest at the hole
-    // farthest from the reference holes' centroid.
+    // farthest from the reference holes' centroid. It holds for holes drilled in the arm
+    // configuration of the validation poses (see `RehearsalModel`).
     let fit_only = input
         .work_holes
         .iter()
