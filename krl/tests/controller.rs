@@ -127,9 +127,12 @@ fn generated_eki_server_speaks_the_adapters_protocol() {
         Step::Send(br#"<Cmd Id="9" Op="PTP_AXIS" Vel="250"><Axis A1="0" A2="-90" A3="90" A4="0" A5="90" A6="0"/></Cmd>"#.to_vec()),
         cmd(10, Op::PtpAxis { axes: [0.0, -90.0, 90.0, 0.0, 130.0, 0.0], vel: 10.0 }),
         cmd(11, Op::Ptp { pos: Pose { cart: Cartesian::from_array([9000.0, 0.0, 0.0, 0.0, 0.0, 0.0]), s: None, t: None }, vel: 10.0, base: 0, tool: 0 }),
+        // An Id out of range (like the Rust endpoint: the value is there) and none at all.
+        Step::Send(br#"<Cmd Id="0" Op="PING"/>"#.to_vec()),
+        Step::Send(br#"<Cmd Op="PING"/>"#.to_vec()),
     ]);
     let ids: Vec<u32> = acks.iter().map(|a| a.id).collect();
-    assert_eq!(ids, [1, 2, 3, 4, 5, 6, 5, 7, 8, 9, 10, 11]);
+    assert_eq!(ids, [1, 2, 3, 4, 5, 6, 5, 7, 8, 9, 10, 11, 0, 0]);
     for a in &acks[..6] {
         assert_eq!((a.status, a.code), (Status::Done, code::OK), "{a:?}");
     }
@@ -170,6 +173,8 @@ fn generated_eki_server_speaks_the_adapters_protocol() {
     assert_eq!(acks[9].code, code::OUT_OF_RANGE);
     assert_eq!(acks[10].code, code::UNREACHABLE);
     assert_eq!(acks[11].code, code::UNREACHABLE);
+    assert_eq!(acks[12].code, code::OUT_OF_RANGE);
+    assert_eq!(acks[13].code, code::MALFORMED);
     assert!(
         acks[8..]
             .iter()

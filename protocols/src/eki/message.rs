@@ -34,7 +34,7 @@ pub mod code {
     pub const MALFORMED: u32 = 1;
     /// `Op` is not one of ours.
     pub const UNKNOWN_OP: u32 = 2;
-    /// `Vel`, `Base` or `Tool` outside its range.
+    /// A value outside its range: `Id` < 1, `Vel`, `Base`, `Tool`, `S` or `T`.
     pub const OUT_OF_RANGE: u32 = 3;
     /// Target outside the workspace or software limits, or no inverse kinematics.
     pub const UNREACHABLE: u32 = 4;

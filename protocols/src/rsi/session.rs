@@ -1,7 +1,7 @@
 //! A small sans-IO tracker for one RSI stream: classifies each `<Rob>` datagram by its IPOC
 //! (in sequence, gap, duplicate, restart), notices replies that the next datagram overtook
-//! (the controller counts those as late and stops RSI when its count reaches the ETHERNET
-//! object's Timeout), and measures reply latency. Time is an argument (`now`, any monotonic
+//! (the controller counts those as late in its `Delay`, and stops RSI when the ETHERNET
+//! object's Timeout of them come late in a row), and measures reply latency. Time is an argument (`now`, any monotonic
 //! origin); nothing here reads a clock, sends or decides what to do about lateness.
 
 use std::time::Duration;

@@ -169,7 +169,8 @@ pub struct LinkOptions {
     pub backoff_max: Duration,
     /// Largest accepted message (EKI BUFFSIZE).
     pub max_message: usize,
-    /// `BASE_DATA` index of Cartesian targets (0: the robot base, `$NULLFRAME`).
+    /// `BASE_DATA` index of Cartesian targets (0: `$NULLFRAME`, the world frame, which
+    /// the workflow takes to be the robot base: `$ROBROOT` must be the identity).
     pub base: u8,
     /// `TOOL_DATA` index of the TCP.
     pub tool: u8,
