@@ -440,6 +440,12 @@ mod tests {
         )?;
         assert_eq!(c.controller.eki, "10.0.0.2:54600");
         assert_eq!(c.controller.base, 1);
+        assert!(
+            !c.controller.set_tool,
+            "the controller's tool is not written by default"
+        );
+        let w = Cell::parse("[controller]\nset_tool = true\n", Path::new("c.toml"))?;
+        assert!(w.controller.set_tool);
         assert_eq!(c.resolve(Path::new("f.csv")), PathBuf::from("x/f.csv"));
         Ok(())
     }

@@ -196,6 +196,24 @@ mod tests {
         assert!(e.contains("A2_00"), "{e}");
     }
 
+    /// The default sweeps keep 5° from every joint limit, and on the A2 sweep the TCP of
+    /// a 400 mm tool (the sample cell's) stays 0.5 m above the floor.
+    #[test]
+    fn default_sweeps_keep_off_the_limits_and_the_floor() {
+        let robot = RobotModel::kr500_r2830();
+        let cal = crate::cell::CalibrationSection::default();
+        let tool = Transform::translation(400.0, 0.0, 0.0);
+        for (axis, s) in [(1, &cal.a1_sweep), (2, &cal.a2_sweep)] {
+            let lim = robot.limits[axis - 1];
+            for st in sweep_stops(&robot, &cal.home, axis, s).unwrap() {
+                let a = st.angle_deg;
+                assert!(a >= lim.min_deg + 5.0 && a <= lim.max_deg - 5.0, "{st:?}");
+                let z = (robot.fk(&st.joints) * tool).translation.vector.z;
+                assert!(z > 500.0, "{st:?}: TCP {z:.0} mm above the floor");
+            }
+        }
+    }
+
     #[test]
     fn scan_pose_stands_off_along_the_axis_and_looks_into_the_hole() {
         let h = hole("R1", Vector3::new(100.0, 50.0, 0.0));
