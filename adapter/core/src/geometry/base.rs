@@ -153,6 +153,18 @@ pub fn base_frame(
     base_frame_with(a1, a2, a2_height_mm, &BaseOptions::default())
 }
 
+/// The rotation vector of a rotation matrix `m` close to the identity, from its
+/// antisymmetric part: vee((m − mᵀ)/2) = sin θ · axis, which is θ · axis within θ³/6.
+/// Unlike the angle from the trace (`acos((tr − 1)/2)`, NaN when rounding leaves the
+/// trace above 3), it is finite for any finite `m`.
+fn small_rotation(m: &Matrix3<f64>) -> Vector3<f64> {
+    Vector3::new(
+        m[(2, 1)] - m[(1, 2)],
+        m[(0, 2)] - m[(2, 0)],
+        m[(1, 0)] - m[(0, 1)],
+    ) / 2.0
+}
+
 /// The base frame M_T_B from the A1 sweep and the A2 sweep (tracker points with the
 /// commanded joint angle in degrees) and the A2 height d (mm); see the module docs.
 pub fn base_frame_with(
@@ -225,8 +237,7 @@ pub fn base_frame_with(
         let (rp, op) = frame(&pp);
         pp[j] = -h;
         let (rm, om) = frame(&pp);
-        let rot =
-            |m: &Matrix3<f64>| Rotation3::from_matrix_unchecked(m * r.transpose()).scaled_axis();
+        let rot = |m: &Matrix3<f64>| small_rotation(&(m * r.transpose()));
         let col = (rot(&rp) - rot(&rm)) / (2.0 * h);
         let tcol = (op - om) / (2.0 * h);
         for i in 0..3 {
@@ -287,6 +298,26 @@ pub fn product_in_base(m_t_b: &Transform, m_t_p: &Transform) -> Transform {
 mod tests {
     use super::*;
     use crate::robot::{HOME, RobotModel};
+
+    #[test]
+    fn small_rotation_is_the_rotation_vector_and_never_nan() {
+        // A true small rotation: the rotation vector within θ³/6.
+        let w = Vector3::new(3e-5, -7e-5, 1.1e-4);
+        let m = *Rotation3::from_scaled_axis(w).matrix();
+        assert!((small_rotation(&m) - w).norm() < w.norm().powi(3));
+        // An identity with the rounding a product of frames leaves (trace > 3): the angle
+        // from the trace is NaN, the antisymmetric part is not.
+        let mut m = Matrix3::<f64>::identity();
+        m[(0, 0)] += 4e-16;
+        m[(1, 0)] = 1e-9;
+        m[(0, 1)] = -1e-9;
+        assert!(Rotation3::from_matrix_unchecked(m).scaled_axis().z.is_nan());
+        let v = small_rotation(&m);
+        assert!(
+            v.iter().all(|x| x.is_finite()) && (v.z - 1e-9).abs() < 1e-24,
+            "{v}"
+        );
+    }
     use nalgebra::{Cholesky, Point3};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
