@@ -1,15 +1,18 @@
 //! `reentry stream --cell FILE --correction reentry.json [--rsi-config FILE] [--listen ADDR]
-//! [--frame product|robot] [--mode cartesian|axis] [--duration S] [--json]`: live
+//! [--frame product|robot] [--mode cartesian|axis] [--duration S] [--busy-poll MS]
+//! [--cpu N] [--json]`: live
 //! correction over RSI. Answers every `<Rob>` datagram of the controller with a `<Sen>`
 //! reply carrying the re-entry correction (ΔT from reentry.json), ramped in and
 //! rate-limited by the cell's `[rsi]` limits, until Ctrl-C (a `Stop` reply, exit 0), the
 //! end of `--duration` (the same), the controller falling silent for `rsi.link_timeout_ms`
 //! (exit 1), or a correction that would pass a limit (a `Stop`/`EStr` reply, exit 1). On
 //! exit the counters (late replies, the controller's `Delay`, IPOC gaps, foreign and
-//! malformed datagrams, handling latency) are printed, or written as JSON with `--json`.
+//! malformed datagrams, handling and compute latency) are printed, or written as JSON with
+//! `--json`.
 //!
-//! The server is a dedicated thread on a blocking socket: in the benchmark it answered
-//! faster than a tokio task (README "Live stream"). The RSI config (the layout of both
+//! The server is a dedicated thread (in the benchmark it answered at least as fast as a
+//! tokio task, README "Live stream"), sleeping in `recv` or, with `--busy-poll`, spinning
+//! while the controller streams; `--cpu` pins it. The RSI config (the layout of both
 //! directions) is `--rsi-config`, else the cell's `controller.rsi_config`, else the one
 //! `controller-files` generates. `--frame product` (default) is for the nominal program
 //! running under the calibrated product base (BASE_DATA = B_T_P, the `krl` mode `base`

@@ -7,9 +7,10 @@
 //!   semantics"), apply/unapply, the per-cycle rate limiter, the limit checks. Pure.
 //! - [`session`]: [`Streamer`], one stream sans-IO (time is an argument): peer filter,
 //!   IPOC and `Delay` bookkeeping, ramp, limits → `Stop`/`EStr`, link timeout, [`Report`].
-//! - [`server`]: the UDP loops around a [`Streamer`] — a dedicated thread on a blocking
-//!   socket (used by the CLI) and a tokio task — and the [`Control`] handle.
-//! - [`latency`]: an allocation-free histogram of the handling time.
+//! - [`server`]: the UDP loops around a [`Streamer`] — a dedicated thread, blocking or
+//!   busy-polling, optionally pinned to a CPU (used by the CLI), and a tokio task — and
+//!   the [`Control`] handle.
+//! - [`latency`]: an allocation-free histogram of the handling and compute times.
 //!
 //! Safety rules enforced here (each one tested): the correction starts at zero and every
 //! cycle moves by at most `max_step_mm` / `max_step_deg`; a new ΔT is ramped from the
