@@ -142,6 +142,89 @@ async fn whole_workflow_recovers_the_correction_within_its_uncertainty() -> Resu
     Ok(())
 }
 
+/// Every Cartesian target is planned in the home pose's arm configuration, the one a
+/// drilling program keeps after `PTP XHOME`: over validation seeds 101–110 every reading
+/// at a validation pose and at a reference-hole scan was taken at joints with the home's
+/// Status (the mock logs the programmed joints of each reading), and station.json records
+/// it. The same poses solved nearest to home without the restriction are not all in it
+/// (the seeds do exercise the two wrist branches).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_validation_pose_and_scan_is_in_the_home_configuration() -> Result<()> {
+    use reentry_core::workflow::Arm;
+    let dir = tempfile::tempdir()?;
+    let mock = MockController::start(
+        &panel::builtin_cell()?,
+        &SimConfig::with_seed(1),
+        MockOptions::default(),
+    )
+    .await?;
+    let (cell, file) = cell_for(&mock)?;
+    let arm = Arm::of_cell(&cell)?;
+    let home = arm.status();
+    let station = dir.path().join("station.json");
+    let o = opts(&file, false);
+    let mut dev = Devices::connect(&cell, true, true).await?;
+    let s = run_calibrate(&cell, &o, &station, 50, 101, &mut dev, &Silent).await?;
+    assert_eq!(s.validation.context("validation")?.arm_status, Some(home));
+    for seed in 102..=110 {
+        let v = run_validate(
+            &cell,
+            &o,
+            &station,
+            &Frames::Station,
+            &format!("seed{seed}"),
+            50,
+            seed,
+            &mut dev,
+            &Silent,
+        )
+        .await?;
+        assert_eq!(v.arm_status, Some(home));
+    }
+    let (mut poses, mut scans, mut other_nearest) = (0, 0, 0);
+    for (name, q) in mock.readings() {
+        let (status, _) = arm.robot.status_turn(&q);
+        assert_eq!(status, home, "{name} read at {q:?}, Status {status}");
+        if name.starts_with('V') {
+            poses += 1;
+            let nearest = arm.robot.ik_nearest(&arm.robot.fk(&q), &arm.home)?;
+            other_nearest += usize::from(nearest.status != home);
+        } else if !name.starts_with('A') {
+            scans += 1;
+        }
+    }
+    assert_eq!((poses, scans), (500, 6));
+    eprintln!("{other_nearest} of {poses} poses solved nearest to home leave Status {home}");
+    assert!(other_nearest > 0);
+    // A home pose in another configuration (wrist flipped) no longer matches the
+    // station's validation: refused before anything moves.
+    let mut flipped = cell.clone();
+    flipped.calibration.home[4] = -90.0;
+    let before = mock.eki_stats().motions;
+    let e = run_validate(
+        &flipped,
+        &o,
+        &station,
+        &Frames::Station,
+        "flipped",
+        50,
+        101,
+        &mut dev,
+        &Silent,
+    )
+    .await
+    .expect_err("another configuration")
+    .to_string();
+    assert!(
+        e.contains("validated in arm configuration Status 2") && e.contains("has Status 6"),
+        "{e}"
+    );
+    assert_eq!(mock.eki_stats().motions, before);
+    drop(dev);
+    mock.shutdown().await;
+    Ok(())
+}
+
 fn s_product_in_base(station: &Path) -> Result<reentry_core::frames::Transform> {
     let s = reentry_core::station::StationFile::load(station)?;
     Ok(s.product_in_base(station)?)

@@ -163,6 +163,11 @@ pub struct Validation {
     pub error_mm: Stats,
     /// Error at each pose, mm, in pose order.
     pub errors_mm: Vec<f64>,
+    /// KUKA Status (arm configuration) of every validation pose: the workflow plans them
+    /// all in the home pose's, the one the drilling programs keep, and the errors hold
+    /// only for holes drilled in it. Absent in files written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arm_status: Option<u8>,
 }
 
 /// `station.json`: the initial calibration.

@@ -6,7 +6,7 @@
 //! predicted error comes from the rehearsal (`prediction: "rehearsal"`) or, for a station
 //! without one, from the fit alone (`"fit_only"`, optimistic).
 
-use super::calibrate::{Bars, kuka, note_resume, runtime};
+use super::calibrate::{Bars, kuka, note_resume, print_tool, runtime};
 use reentry_core::cell::Cell;
 use reentry_core::station::{Prediction, ReentryFile};
 use reentry_core::workflow::run::{Devices, StageOptions, journal_path, run_compensate};
@@ -47,17 +47,18 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     note_resume(&journal_path(&a.out, "compensate"), a.fresh);
     let bars = Bars::new(a.json);
-    let c = runtime()?.block_on(async {
+    let (c, tool) = runtime()?.block_on(async {
         let mut dev = Devices::connect(&cell, false, true).await?;
-        run_compensate(&cell, &opts, &a.station, &a.out, a.force, &mut dev, &bars).await
+        let c = run_compensate(&cell, &opts, &a.station, &a.out, a.force, &mut dev, &bars).await?;
+        anyhow::Ok((c, dev.tool_report().cloned()))
     })?;
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&reentry_json(&c.file, &a.out))?
-        );
+        let mut out = reentry_json(&c.file, &a.out);
+        out["tool"] = serde_json::to_value(&tool)?;
+        println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         print_reentry(&c.file, &a.out);
+        print_tool(tool.as_ref());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -5,6 +5,10 @@
 //! The product frame is `product_in_base` of reentry.json (ΔT·B_T_P) when a correction is
 //! given — refused unless it equals its `correction` times station.json's B_T_P — and
 //! station.json's B_T_P otherwise. Every file passes `krl::check` before any is written.
+//!
+//! The programs drill in the arm configuration (Status) of `calibration.home` (`PTP XHOME`,
+//! then every LIN keeps it); a station.json whose validation records another is refused,
+//! one that records none is reported as such.
 
 use anyhow::{Context, bail};
 use reentry_core::cell::Cell;
@@ -13,6 +17,8 @@ use reentry_core::krl::check::check_files;
 use reentry_core::krl::{Mode, render_drilling, set_base_program, write_files};
 use reentry_core::points::read_holes;
 use reentry_core::station::{ReentryFile, StationFile};
+use reentry_core::workflow::Arm;
+use reentry_core::workflow::run::check_configuration;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -88,6 +94,13 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|| cell.resolve(&cell.compensation.work_holes));
     let holes = read_holes(&holes_path)?;
     let frame = product_in_base(&a.station, a.correction.as_deref())?;
+    // The programs drill in the home pose's configuration (PTP XHOME, then LINs keep it):
+    // refused when the station was validated in another.
+    let configuration = check_configuration(
+        &StationFile::load(&a.station)?,
+        &a.station,
+        &Arm::of_cell(&cell)?,
+    )?;
     let mode = match a.mode {
         ModeArg::Base => Mode::Base,
         ModeArg::Points => Mode::Points,
@@ -106,6 +119,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             "out": a.out.display().to_string(),
             "files": names,
             "bytes": bytes,
+            "configuration": configuration,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -115,6 +129,18 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             files.len(),
             a.out.display()
         );
+        match configuration.validated {
+            Some(_) => println!(
+                "arm configuration Status {} (the home pose's), as validated in {}",
+                configuration.status,
+                a.station.display()
+            ),
+            None => println!(
+                "arm configuration Status {} (the home pose's); {} does not record the validation's: check it was measured in this one",
+                configuration.status,
+                a.station.display()
+            ),
+        }
         if mode == Mode::Base {
             println!(
                 "after every re-entry run {} (sets BASE_DATA[{}]), then {}",

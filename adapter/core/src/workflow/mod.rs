@@ -18,6 +18,18 @@
 //! the stage unless the cell says `controller.set_tool = true`; then it is written
 //! (SET_TOOL) once, read back, and reported. The stages themselves never write it.
 //!
+//! **The arm configuration.** Every Cartesian target (validation poses, reference-hole
+//! scans) is planned in one arm configuration, the KUKA Status of `calibration.home`
+//! ([`Arm::status`], 2 for the default home): among the inverse solutions with that
+//! Status, the one nearest to the current joints ([`Arm::reach`]); a target reachable
+//! only in another configuration is refused with its name, and validation holes are
+//! chosen among those reachable in it. A drilling program keeps the same one (`PTP
+//! XHOME`, then LINs keep the Status), so the validation measures the configuration the
+//! holes are drilled in — the arm's error differs between the two wrist branches of one
+//! pose by tenths of a mm, and at home both branches are about as near. station.json
+//! records it (`validation.arm_status`); `compensate`, `validate` and `krl` refuse a
+//! station validated in another ([`run::check_configuration`]).
+//!
 //! **Calibrate** ([`calibrate()`]): PTP_AXIS to `calibration.home`; the A1 sweep
 //! (`calibration.a1_sweep` angles of A1, the other joints at home), then the A2 sweep —
 //! every stop checked against the joint limits before the first motion. At each stop the
@@ -205,8 +217,38 @@ impl Arm {
     }
 }
 
+impl Arm {
+    /// KUKA Status of the home pose: the arm configuration (shoulder, elbow and wrist
+    /// side) of every Cartesian target the workflow plans, and the one a drilling program
+    /// keeps over its LINs after `PTP XHOME`.
+    pub fn status(&self) -> u8 {
+        self.robot.status_turn(&self.home).0
+    }
+
+    /// The joints that put the TCP at `base_t_tcp` in the home configuration
+    /// ([`Self::status`]), nearest to `current`, within the joint limits; refused, naming
+    /// `what`, when the pose is reachable only in another configuration
+    /// ([`targets::reach_in`]).
+    pub fn reach(
+        &self,
+        base_t_tcp: &Transform,
+        current: &[f64; 6],
+        what: &str,
+    ) -> Result<crate::robot::IkSolution, WorkflowError> {
+        targets::reach_in(
+            &self.robot,
+            &self.tool,
+            base_t_tcp,
+            self.status(),
+            current,
+            what,
+        )
+    }
+}
+
 /// Moves the arm over the link, keeping the last commanded joints to pick the nearest IK
-/// solution (and to check limits) before every Cartesian target.
+/// solution in the home configuration (and to check limits) before every Cartesian
+/// target.
 pub(crate) struct Mover<'a> {
     link: &'a mut EkiLink,
     arm: &'a Arm,
@@ -239,20 +281,16 @@ impl<'a> Mover<'a> {
         Ok(())
     }
 
-    /// Put the TCP at `base_t_tcp` (robot base coordinates): refused before moving when
-    /// the nominal arm cannot reach it within its limits.
+    /// Put the TCP at `base_t_tcp` (robot base coordinates) in the home configuration
+    /// ([`Arm::reach`]; the PTP carries that Status and the solution's Turn): refused
+    /// before moving when the nominal arm cannot reach it within its limits in that
+    /// configuration.
     pub(crate) async fn tcp(
         &mut self,
         base_t_tcp: &Transform,
         what: &str,
     ) -> Result<(), WorkflowError> {
-        let sol = targets::reach(
-            &self.arm.robot,
-            &self.arm.tool,
-            base_t_tcp,
-            &self.joints,
-            what,
-        )?;
+        let sol = self.arm.reach(base_t_tcp, &self.joints, what)?;
         self.link
             .ptp(&Kuka::from_transform(base_t_tcp), sol.status, sol.turn)
             .await?;

@@ -310,6 +310,42 @@ pub fn station_validation_holes(
     validation_holes(arm, &holes, &b_t_p, n, seed)
 }
 
+/// The arm configuration a station's accuracy was validated in against the one the cell
+/// plans and drills in now (the Status of `calibration.home`, [`Arm::status`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Configuration {
+    /// KUKA Status of the cell's home pose: every Cartesian target of the workflow, and
+    /// every hole of a drilling program (`PTP XHOME`, then LINs keep it).
+    pub status: u8,
+    /// station.json's `validation.arm_status` (`None`: not recorded, an older file, or no
+    /// validation).
+    pub validated: Option<u8>,
+}
+
+/// Check that `station` was validated in the configuration the cell plans and drills in:
+/// refused when station.json records another one (the validation errors, the rehearsal
+/// and the predicted radius then describe an arm configuration the programs do not
+/// drill in); a station without the record passes, and the result says so.
+pub fn check_configuration(
+    station: &StationFile,
+    station_path: &Path,
+    arm: &Arm,
+) -> Result<Configuration, WorkflowError> {
+    let c = Configuration {
+        status: arm.status(),
+        validated: station.validation.as_ref().and_then(|v| v.arm_status),
+    };
+    match c.validated {
+        Some(v) if v != c.status => Err(WorkflowError::Config(format!(
+            "{} was validated in arm configuration Status {v}, but the cell's home pose {:?} has Status {}, which every target and every drilling program keeps: its accuracy and predicted error do not apply; restore `calibration.home` or calibrate again",
+            station_path.display(),
+            arm.home,
+            c.status
+        ))),
+        _ => Ok(c),
+    }
+}
+
 /// Journal stage of the rehearsal scans at the calibration.
 pub const STAGE_REHEARSAL: &str = "rehearsal";
 
@@ -369,7 +405,7 @@ pub async fn run_calibrate(
         };
         let (link, tracker) = dev.tracker()?;
         let vectors = validate_vectors(input, link, tracker, &mut journal, progress).await?;
-        station.validation = Some(validation_of(&vectors));
+        station.validation = Some(validation_of(&vectors, arm.status()));
         if rehearse {
             let reference = read_holes(&ref_path)?;
             let (link, scanner) = dev.scanner()?;
@@ -451,6 +487,7 @@ pub async fn run_validate(
     };
     let refs: Vec<(&str, &Path)> = inputs.iter().map(|(r, p)| (*r, p.as_path())).collect();
     let provenance = Provenance::now(&refs)?;
+    check_configuration(&station, station_path, &arm)?;
     dev.ensure_tool(cell, &arm).await?;
     let stage = format!("validate-{label}");
     let run = run_id(&stage, &provenance, &format!("{poses};{seed}"));
@@ -528,6 +565,15 @@ pub async fn run_compensate(
         ("reference_holes", ref_path.as_path()),
         ("work_holes", work_path.as_path()),
     ])?;
+    let configuration = check_configuration(&station, station_path, &arm)?;
+    if configuration.validated.is_none() {
+        tracing::warn!(
+            status = configuration.status,
+            "{} does not record the validation's arm configuration: scanning in Status {}",
+            station_path.display(),
+            configuration.status
+        );
+    }
     dev.ensure_tool(cell, &arm).await?;
     ensure_dir(out)?;
     let stage = "compensate";

@@ -85,8 +85,11 @@ pub fn scan_pose(
     Ok(Translation3::from(hole.axis.into_inner() * standoff_mm) * hole_pose(hole, roll)?)
 }
 
-/// The joints the nominal arm needs to put the TCP at `base_t_tcp`, nearest to `current`,
-/// within the joint limits.
+/// The joints the nominal arm needs to put the TCP at `base_t_tcp` in the arm
+/// configuration of `current` (its KUKA Status), nearest to `current`, within the joint
+/// limits: [`reach_in`] with `current`'s Status. Callers pass the home joints (or joints
+/// reached from home this way), so this plans in the home configuration, the one a
+/// drilling program keeps after its `PTP XHOME`.
 pub fn reach(
     robot: &RobotModel,
     tool: &Transform,
@@ -94,17 +97,68 @@ pub fn reach(
     current: &[f64; 6],
     what: &str,
 ) -> Result<IkSolution, WorkflowError> {
+    let (status, _) = robot.status_turn(current);
+    reach_in(robot, tool, base_t_tcp, status, current, what)
+}
+
+/// The joints the nominal arm needs to put the TCP at `base_t_tcp` with KUKA Status
+/// `status`: among the solutions within the joint limits with that Status, the one
+/// nearest to `current` (smallest largest joint change, then the sum of squared changes,
+/// as [`RobotModel::ik_nearest`]); its Turn is whatever that solution has. Refused, naming
+/// `what`, when the pose is out of reach or reachable only in another configuration: the
+/// arm's error differs between configurations by tenths of a mm, so a target measured in
+/// one says nothing about a hole drilled in another.
+pub fn reach_in(
+    robot: &RobotModel,
+    tool: &Transform,
+    base_t_tcp: &Transform,
+    status: u8,
+    current: &[f64; 6],
+    what: &str,
+) -> Result<IkSolution, WorkflowError> {
     let flange = base_t_tcp * tool.inverse();
-    robot
-        .ik_nearest(&flange, current)
-        .map_err(|e| WorkflowError::Limits {
+    let all = robot.ik(&flange);
+    if all.is_empty() {
+        // No solution at all: the model says why (out of reach, or which limit).
+        let reason = match robot.ik_nearest(&flange, current) {
+            Err(e) => e.to_string(),
+            Ok(_) => "no inverse solution within the joint limits".to_string(),
+        };
+        return Err(WorkflowError::Limits {
             what: what.to_string(),
-            reason: e.to_string(),
-        })
+            reason,
+        });
+    }
+    let cost = |q: &[f64; 6]| {
+        let d = q.iter().zip(current).map(|(a, b)| (a - b).abs());
+        (d.clone().fold(0.0, f64::max), d.map(|x| x * x).sum::<f64>())
+    };
+    let best = all
+        .iter()
+        .filter(|s| s.status == status)
+        .map(|s| (cost(&s.joints), s))
+        .min_by(|(a, _), (b, _)| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    match best {
+        Some((_, s)) => Ok(*s),
+        None => {
+            let mut others: Vec<u8> = all.iter().map(|s| s.status).collect();
+            others.sort_unstable();
+            others.dedup();
+            let others: Vec<String> = others.iter().map(u8::to_string).collect();
+            Err(WorkflowError::Limits {
+                what: what.to_string(),
+                reason: format!(
+                    "reachable within the joint limits only in arm configuration Status {}, not in Status {status} (the home pose's, which the drilling programs keep)",
+                    others.join(", ")
+                ),
+            })
+        }
+    }
 }
 
 /// A reproducible choice of `n` distinct work holes whose TCP pose (via `base_t_product`)
-/// the nominal arm reaches within its limits: the holes are shuffled with `seed`
+/// the nominal arm reaches within its limits in the home configuration ([`Arm::reach`]):
+/// the holes are shuffled with `seed`
 /// (SplitMix64 + Fisher–Yates, so the choice does not depend on a crate's version) and
 /// taken in that order, skipping the unreachable ones. Fewer than `n` reachable holes is an
 /// error.
@@ -131,7 +185,7 @@ pub fn validation_holes(
             continue;
         };
         let target = base_t_product * pose;
-        if reach(&arm.robot, &arm.tool, &target, &arm.home, &h.name).is_ok() {
+        if arm.reach(&target, &arm.home, &h.name).is_ok() {
             out.push(h.clone());
         }
     }
@@ -223,6 +277,51 @@ mod tests {
         // The hole centre seen from the scanner lies 150 mm along tool X.
         let seen = s.inverse() * Point3::from(h.p);
         assert!((seen.coords - Vector3::new(150.0, 0.0, 0.0)).norm() < 1e-9);
+    }
+
+    /// Targets are planned in the home configuration even where the other wrist branch
+    /// is as near (at home both cost almost the same), and a target the arm reaches only
+    /// in another configuration is refused with its name.
+    #[test]
+    fn targets_keep_the_home_configuration_or_are_refused_by_name() {
+        let arm = Arm {
+            robot: RobotModel::kr500_r2830(),
+            tool: Transform::translation(400.0, 0.0, 0.0),
+            roll: Vector3::new(1.0, 0.0, 0.0),
+            home: HOME,
+        };
+        assert_eq!(arm.status(), 2);
+        // A pose first solved with the wrist flipped (A5 < 0, Status 6): reachable in
+        // Status 2 as well, and that is the solution taken.
+        let flipped = [20.0, -70.0, 100.0, 150.0, -35.0, -120.0];
+        assert_eq!(arm.robot.status_turn(&flipped).0, 6);
+        let target = arm.robot.fk_tcp(&flipped, &arm.tool);
+        let sol = arm.reach(&target, &arm.home, "validation hole H1").unwrap();
+        assert_eq!(sol.status, 2);
+        assert_eq!(arm.robot.status_turn(&sol.joints), (sol.status, sol.turn));
+        let back = arm.robot.fk_tcp(&sol.joints, &arm.tool);
+        assert!((back.translation.vector - target.translation.vector).norm() < 1e-6);
+        // The nearest solution without the restriction may well be the flipped one: the
+        // restriction is what decides.
+        let any = arm.robot.ik(&(target * arm.tool.inverse()));
+        assert!(any.iter().any(|s| s.status == 6), "{any:?}");
+        // Overhead (Status 1): no solution of that pose has Status 2.
+        let overhead = [0.0, -90.0, -95.0, 0.0, 60.0, 0.0];
+        assert_eq!(arm.robot.status_turn(&overhead).0, 1);
+        let e = arm
+            .reach(
+                &arm.robot.fk_tcp(&overhead, &arm.tool),
+                &arm.home,
+                "scan of reference hole R9",
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("scan of reference hole R9: "), "{e}");
+        assert!(e.contains("not in Status 2"), "{e}");
+        // Out of reach altogether: the model's reason.
+        let far = Transform::translation(9000.0, 0.0, 0.0);
+        let e = arm.reach(&far, &arm.home, "H2").unwrap_err().to_string();
+        assert!(e.starts_with("H2: ") && e.contains("reach"), "{e}");
     }
 
     #[test]

@@ -40,16 +40,19 @@ pub async fn validate(
     journal: &mut Journal,
     progress: &dyn Progress,
 ) -> Result<Validation, WorkflowError> {
+    let status = input.arm.status();
     let vectors = validate_vectors(input, link, tracker, journal, progress).await?;
-    Ok(validation_of(&vectors))
+    Ok(validation_of(&vectors, status))
 }
 
-/// Mean, max and per-pose errors of the error vectors.
-pub(crate) fn validation_of(vectors: &[Vector3<f64>]) -> Validation {
+/// Mean, max and per-pose errors of the error vectors, measured in arm configuration
+/// `status` (every pose: [`super::Mover::tcp`] plans them all in the home's).
+pub(crate) fn validation_of(vectors: &[Vector3<f64>], status: u8) -> Validation {
     let errors: Vec<f64> = vectors.iter().map(|e| e.norm()).collect();
     Validation {
         error_mm: Stats::of(&errors),
         errors_mm: errors,
+        arm_status: Some(status),
     }
 }
 
