@@ -145,3 +145,48 @@ async fn a_lost_ack_is_recovered_by_last_from_the_krl_server() -> Result<()> {
     assert_same(&clean.scan, &dropped.scan, "compensate");
     Ok(())
 }
+
+/// A GET_POSE is a query on both endpoints: asked with another tool (0, the flange) it
+/// reports that tool's pose, and the controller's active `$TOOL` stays as it was — the
+/// next PTP_AXIS, whose Ack reports the pose with the active Base/Tool, reports the same
+/// TCP as the one before the query. (The KRL server used to keep the query's frames.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn get_pose_with_another_tool_changes_nothing_on_either_endpoint() -> Result<()> {
+    use reentry_core::eki::{Command, EkiLink, LinkOptions};
+    for endpoint in [EkiEndpoint::Rust, EkiEndpoint::Krl] {
+        let mo = MockOptions {
+            eki_endpoint: endpoint,
+            ..MockOptions::default()
+        };
+        let mock =
+            MockController::start(&panel::builtin_cell()?, &SimConfig::with_seed(4), mo).await?;
+        let (cell, _) = cell_for(&mock)?;
+        let mut link = EkiLink::connect(&cell.controller.eki, LinkOptions::of_cell(&cell)).await?;
+        let home = cell.calibration.home;
+        let before = link.ptp_axis(&home).await?.pos.context("no Pos")?;
+        let flange = link.command(Command::GetPose { tool: 0 }).await?;
+        let flange = flange.pos.context("no Pos")?;
+        let after = link.ptp_axis(&home).await?.pos.context("no Pos")?;
+        let tcp = link
+            .command(Command::GetPose {
+                tool: cell.controller.tool,
+            })
+            .await?
+            .pos
+            .context("no Pos")?;
+        let apart = |a: &reentry_core::frames::Kuka, b: &reentry_core::frames::Kuka| {
+            (a.to_transform().translation.vector - b.to_transform().translation.vector).norm()
+        };
+        // The tool is 400 mm long: the flange query does report another pose ...
+        assert!(apart(&before, &flange) > 100.0, "{endpoint:?}: {flange:?}");
+        assert!(apart(&before, &tcp) < 1e-3, "{endpoint:?}: {tcp:?}");
+        // ... and the command after it reports with the tool active before.
+        assert!(
+            apart(&before, &after) < 1e-3,
+            "{endpoint:?}: {before:?} then {after:?}"
+        );
+        drop(link);
+        mock.shutdown().await;
+    }
+    Ok(())
+}

@@ -649,3 +649,65 @@ async fn a_different_tool_on_the_controller_is_refused_or_written_once() -> Resu
 async fn the_krl_server_reports_and_takes_the_tool() -> Result<()> {
     tool_check(EkiEndpoint::Krl).await
 }
+
+/// A controller whose kinematic model is not the adapter's nominal one (an "absolutely
+/// accurate" robot with identified dimensions, here up to 0.8 mm off the data sheet) has
+/// its tool checked all the same: the two GET_POSEs (tool 0 and `controller.tool`) compare
+/// flange and TCP in the controller's own model. A tool taught elsewhere is refused, then
+/// written (with `controller.set_tool`) and verified. Read back against the nominal model
+/// of the reported axes instead, the flange alone would be off by the models' difference.
+async fn tool_check_other_model(endpoint: EkiEndpoint) -> Result<()> {
+    use reentry_core::robot::{Geometry, RobotModel};
+    use reentry_core::workflow::Arm;
+    let builtin = panel::builtin_cell()?;
+    let model = RobotModel {
+        geometry: Geometry {
+            upper_arm: Geometry::KR500_R2830.upper_arm + 0.8,
+            forearm: Geometry::KR500_R2830.forearm - 0.5,
+            a2_height: Geometry::KR500_R2830.a2_height + 0.3,
+            ..Geometry::KR500_R2830
+        },
+        ..RobotModel::kr500_r2830()
+    };
+    let mo = MockOptions {
+        taught_tool: Some(taught_elsewhere(&builtin)),
+        controller_model: Some(model),
+        eki_endpoint: endpoint,
+        ..MockOptions::default()
+    };
+    let mock = MockController::start(&builtin, &SimConfig::with_seed(7), mo).await?;
+    let (mut cell, _) = cell_for(&mock)?;
+    let arm = Arm::of_cell(&cell)?;
+    let q = mock.joints();
+    let models_apart = (arm.robot.fk(&q).inverse() * model.fk(&q))
+        .translation
+        .vector
+        .norm();
+    assert!(models_apart > 0.5, "{models_apart} mm");
+    let mut dev = Devices::connect(&cell, false, false).await?;
+    let e = dev
+        .ensure_tool(&cell, &arm)
+        .await
+        .err()
+        .context("accepted")?;
+    assert!(e.to_string().contains("0.400 mm"), "{e}");
+    cell.controller.set_tool = true;
+    let written = dev.ensure_tool(&cell, &arm).await?;
+    assert_eq!(written.action, ToolAction::Written, "{written:?}");
+    assert!((written.difference_mm - 0.4).abs() < 0.01, "{written:?}");
+    assert!((written.difference_deg - 0.05).abs() < 1e-3, "{written:?}");
+    let again = dev.ensure_tool(&cell, &arm).await?;
+    assert_eq!(again.action, ToolAction::Verified, "{again:?}");
+    assert!(again.difference_mm < 1e-3, "{again:?}");
+    assert!(again.difference_deg < 1e-4, "{again:?}");
+    assert_eq!(mock.eki_stats().tool_writes, 1);
+    drop(dev);
+    mock.shutdown().await;
+    Ok(())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_tool_check_holds_for_a_controller_with_another_model() -> Result<()> {
+    tool_check_other_model(EkiEndpoint::Rust).await?;
+    tool_check_other_model(EkiEndpoint::Krl).await
+}

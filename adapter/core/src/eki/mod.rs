@@ -51,8 +51,12 @@ pub enum Command {
     },
     /// Straight-line move of the TCP to a pose in the base.
     Lin(Kuka),
-    /// The TCP pose and the axis values now.
-    GetPose,
+    /// The TCP pose (in the link's base, with `TOOL_DATA[tool]`; 0 = the flange) and the
+    /// axis values now. A query: the controller's active tool does not change.
+    GetPose {
+        /// Tool number 0..16 the pose is reported with.
+        tool: u8,
+    },
     /// Write `TOOL_DATA[tool]` (flange → TCP).
     SetTool {
         /// Tool number 1..16.
@@ -314,9 +318,10 @@ impl EkiLink {
         self.command(Command::Lin(*pose)).await
     }
 
-    /// The controller's TCP pose now (nominal model, in the base of the link's options).
+    /// The controller's TCP pose now (its model, in the base of the link's options, with
+    /// the link's tool).
     pub async fn pose(&mut self) -> Result<Kuka, EkiError> {
-        let r = self.command(Command::GetPose).await?;
+        let r = self.command(Command::GetPose { tool: self.tool }).await?;
         r.pos.ok_or_else(|| EkiError::Protocol {
             peer: self.peer.clone(),
             reason: format!("Ack {} to GET_POSE carries no Pos", r.id),
@@ -531,9 +536,9 @@ impl Session {
                 base: o.base,
                 tool: o.tool,
             },
-            Command::GetPose => Op::GetPose {
+            Command::GetPose { tool } => Op::GetPose {
                 base: o.base,
-                tool: o.tool,
+                tool: *tool,
             },
             Command::SetTool { tool, frame } => Op::SetTool {
                 tool: *tool,

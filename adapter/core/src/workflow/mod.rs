@@ -12,11 +12,13 @@
 //! **The tool.** Every Cartesian target, and every pose the controller reports, is its
 //! `TOOL_DATA[controller.tool]`; the workflow plans with the cell's `tool`, so the two
 //! must agree. Before a stage moves anything, [`run::Devices::ensure_tool`] reads the
-//! controller's tool back (one GET_POSE: the reported TCP against the nominal flange pose
-//! of the reported axes) and compares it with the cell's (within
-//! [`run::TOOL_TOLERANCE_MM`] / [`run::TOOL_TOLERANCE_DEG`]). A different tool refuses
-//! the stage unless the cell says `controller.set_tool = true`; then it is written
-//! (SET_TOOL) once, read back, and reported. The stages themselves never write it.
+//! controller's tool back (two GET_POSEs at standstill, with tool 0 — the flange — and
+//! with `controller.tool`: inv(flange)·TCP, in the controller's own kinematics, so a
+//! controller with another model than the nominal one is checked as well) and compares
+//! it with the cell's (within [`run::TOOL_TOLERANCE_MM`] / [`run::TOOL_TOLERANCE_DEG`]).
+//! A different tool refuses the stage unless the cell says `controller.set_tool = true`;
+//! then it is written (SET_TOOL) once, read back, and reported. The stages themselves
+//! never write it.
 //!
 //! **The arm configuration.** Every Cartesian target (validation poses, reference-hole
 //! scans) is planned in one arm configuration, the KUKA Status of `calibration.home`

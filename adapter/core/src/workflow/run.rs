@@ -105,21 +105,42 @@ fn kuka_text(k: &Kuka) -> String {
     )
 }
 
-/// The controller's tool (flange_T_tool) as its GET_POSE shows it at standstill: the TCP
-/// it reports against the nominal model's flange pose of the axes it reports.
-async fn controller_tool(link: &mut EkiLink, arm: &Arm) -> Result<Transform, WorkflowError> {
-    let r = link.command(Command::GetPose).await?;
-    match (r.pos, r.axis) {
-        (Some(pos), Some(axis)) => Ok(arm.robot.fk(&axis).inverse() * pos.to_transform()),
-        _ => Err(EkiError::Protocol {
-            peer: link.peer().to_string(),
-            reason: format!(
-                "Ack {} to GET_POSE lacks Pos or Axis: the tool cannot be checked",
-                r.id
-            ),
+/// The arm must stand still between the two GET_POSEs of [`controller_tool`]: axes
+/// reported further apart than this (degrees) refuse the check.
+const STANDSTILL_DEG: f64 = 1e-3;
+
+/// The controller's tool `TOOL_DATA[tool]` (flange_T_tool) as its GET_POSEs show it at
+/// standstill: the pose with tool 0 (`$NULLFRAME`, the flange) and with `tool`, both in
+/// the same base, give flange_T_tool = inv(base_T_flange)·base_T_tcp. Both poses come from
+/// the controller's own kinematic model, so the check holds whatever model it runs (an
+/// "absolutely accurate" one too); the adapter's nominal model does not enter.
+async fn controller_tool(link: &mut EkiLink, tool: u8) -> Result<Transform, WorkflowError> {
+    let flange = link.command(Command::GetPose { tool: 0 }).await?;
+    let tcp = link.command(Command::GetPose { tool }).await?;
+    let lacks = |r: &crate::eki::Reply| EkiError::Protocol {
+        peer: link.peer().to_string(),
+        reason: format!(
+            "Ack {} to GET_POSE lacks Pos: the tool cannot be checked",
+            r.id
+        ),
+    };
+    let (Some(f), Some(t)) = (flange.pos, tcp.pos) else {
+        let r = if flange.pos.is_none() { &flange } else { &tcp };
+        return Err(lacks(r).into());
+    };
+    if let (Some(a), Some(b)) = (flange.axis, tcp.axis) {
+        let moved = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        if moved > STANDSTILL_DEG {
+            return Err(WorkflowError::Config(format!(
+                "the arm moved by {moved:.4}° between the two GET_POSEs of the tool check: it must stand still"
+            )));
         }
-        .into()),
     }
+    Ok(f.to_transform().inverse() * t.to_transform())
 }
 
 /// (TCP distance mm, orientation angle degrees) between two tools.
@@ -159,9 +180,9 @@ impl Devices {
     /// (see the module docs): read it back; the same (within [`TOOL_TOLERANCE_MM`] and
     /// [`TOOL_TOLERANCE_DEG`]): nothing written; different: refused, unless the cell says
     /// `controller.set_tool = true` — then SET_TOOL with the cell's tool, read back again
-    /// (refused when it still differs: the controller's kinematic model is then not the
-    /// nominal one, and the check cannot work). Every stage checks again (one GET_POSE,
-    /// nothing moves), so a tool changed on the pendant between stages is caught and a
+    /// (refused when it still differs). The read-back is two GET_POSEs at standstill,
+    /// with tool 0 (the flange) and with `controller.tool`, compared in the controller's
+    /// own kinematics ([`controller_tool`]). Every stage checks again (nothing moves), so a tool changed on the pendant between stages is caught and a
     /// tool written once is found right afterwards: at most one write per run.
     pub async fn ensure_tool(
         &mut self,
@@ -169,7 +190,7 @@ impl Devices {
         arm: &Arm,
     ) -> Result<ToolReport, WorkflowError> {
         let n = cell.controller.tool;
-        let before = controller_tool(&mut self.link, arm).await?;
+        let before = controller_tool(&mut self.link, n).await?;
         let d = tool_difference(&before, &arm.tool);
         let controller = Kuka::from_transform(&before);
         let cell_text = kuka_text(&cell.tool);
@@ -189,10 +210,10 @@ impl Devices {
             )));
         } else {
             self.link.set_tool(n, &cell.tool).await?;
-            let after = tool_difference(&controller_tool(&mut self.link, arm).await?, &arm.tool);
+            let after = tool_difference(&controller_tool(&mut self.link, n).await?, &arm.tool);
             if !same_tool(after) {
                 return Err(WorkflowError::Config(format!(
-                    "after SET_TOOL of TOOL_DATA[{n}] the controller's TCP is still {:.3} mm / {:.4}° from the cell's tool: its kinematic model is not the nominal one (the adapter reads the tool back with it), or it did not take the tool",
+                    "after SET_TOOL of TOOL_DATA[{n}] the controller's TCP is still {:.3} mm / {:.4}° from the cell's tool: it did not take the tool",
                     after.0, after.1
                 )));
             }
