@@ -85,6 +85,10 @@ pub struct Args {
     /// (`isolcpus`); combine with `chrt -f 80` for real-time priority.
     #[arg(long, value_name = "N")]
     pub cpu: Option<usize>,
+    /// Stream a compensation that `compensate --force` wrote past its plausibility
+    /// check (reentry.json `forced`); refused without this flag.
+    #[arg(long)]
+    pub accept_forced: bool,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -125,6 +129,22 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 fn serve(a: Args, bound: impl FnOnce(SocketAddr)) -> anyhow::Result<Out> {
     let cell = Cell::load(&a.cell)?;
     let rf = ReentryFile::load(&a.correction)?;
+    if rf.cell != cell.name {
+        anyhow::bail!(
+            "{}: computed for cell `{}`, but {} is cell `{}`",
+            a.correction.display(),
+            rf.cell,
+            a.cell.display(),
+            cell.name
+        );
+    }
+    if rf.forced && !a.accept_forced {
+        anyhow::bail!(
+            "{}: this compensation was forced past its plausibility check (compensate --force); \
+             stream it only with --accept-forced",
+            a.correction.display()
+        );
+    }
     let delta = rf.correction(&a.correction)?;
     let base = match a.frame {
         Frame::Robot => Transform::identity(),
@@ -295,7 +315,7 @@ mod tests {
         let delta = Kuka::new(2.0, -1.0, 0.5, 0.02, 0.01, -0.03).to_transform();
         let b_t_p = Kuka::new(2200.0, -400.0, 500.0, 90.0, 0.0, 0.0).to_transform();
         let rf = ReentryFile {
-            cell: "test".into(),
+            cell: "t".into(),
             correction: FrameJson::from_transform(&delta),
             product_in_base: FrameJson::from_transform(&(delta * b_t_p)),
             covariance: [[0.0; 6]; 6],
@@ -331,6 +351,7 @@ mod tests {
             duration: Some(0.4),
             busy_poll: 0.0,
             cpu: None,
+            accept_forced: false,
             json: true,
         }
     }
@@ -474,6 +495,46 @@ mod tests {
         assert!(v["handling"]["p999_us"].as_f64().is_some());
         assert_eq!(v["compute"]["count"], v["handling"]["count"]);
         assert!(r.compute.p50_us <= r.handling.p50_us, "{:?}", r.compute);
+    }
+
+    #[test]
+    fn a_correction_for_another_cell_or_a_forced_one_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let cell = dir.path().join("cell.toml");
+        let correction = reentry_file(dir.path());
+        std::fs::write(&cell, "name = \"other\"\n").unwrap();
+        let e = format!(
+            "{:#}",
+            serve(args(cell.clone(), correction.clone()), |_| panic!(
+                "listened"
+            ))
+            .unwrap_err()
+        );
+        assert!(
+            e.contains("computed for cell `t`") && e.contains("cell `other`"),
+            "{e}"
+        );
+        std::fs::write(&cell, "name = \"t\"\n").unwrap();
+        let mut rf = ReentryFile::load(&correction).unwrap();
+        rf.forced = true;
+        rf.save(&correction).unwrap();
+        let e = format!(
+            "{:#}",
+            serve(args(cell.clone(), correction.clone()), |_| panic!(
+                "listened"
+            ))
+            .unwrap_err()
+        );
+        assert!(e.contains("--accept-forced"), "{e}");
+        let mut a = args(cell, correction);
+        a.accept_forced = true;
+        a.duration = Some(0.0);
+        let out = serve(a, |_| {}).unwrap();
+        assert!(
+            matches!(out.report.end, Some(EndReason::Requested { .. })),
+            "{:?}",
+            out.report.end
+        );
     }
 
     #[test]
