@@ -134,7 +134,11 @@ impl Default for ControllerSection {
 pub struct DeviceSection {
     /// `tcp://host:port` (JSON lines) or `csv:PATH` (exported points).
     pub source: String,
-    /// 1-σ noise of one measurement in mm (used as fit weights when no per-point σ).
+    /// 1-σ noise of one measurement in mm. Tracker: the floor of the σ the product best
+    /// fit (unweighted) estimates from its residuals — its covariance in station.json and
+    /// its collinearity refusal. Scanner: the noise the change since the rehearsal is
+    /// judged by (limit [`crate::advisor::MAX_CHANGE_FACTOR`]·σ) and `advise-holes`'s
+    /// reference-hole noise.
     pub sigma_mm: f64,
     /// Attempts per measurement before a failure (e.g. beam break) is reported.
     pub retries: u32,

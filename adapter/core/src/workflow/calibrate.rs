@@ -75,8 +75,12 @@ pub async fn calibrate(
     }
     progress.end();
     let nominal = input.features.coords();
+    // Unweighted (σ estimated from the residuals, which carry the features' own errors
+    // besides the tracker's), floored at the tracker's stated noise: the covariance and
+    // the collinearity refusal never assume a better tracker than the cell says.
     let opts = FitOptions {
         robust: cell.compensation.robust,
+        min_sigma_mm: cell.tracker.sigma_mm,
         ..FitOptions::default()
     };
     let fit = product_frame(&nominal, &measured, None, &opts)
