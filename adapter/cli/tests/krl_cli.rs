@@ -166,6 +166,49 @@ fn krl_refuses_a_correction_of_another_station() -> R {
 }
 
 #[test]
+fn krl_refuses_a_correction_of_another_cell_and_a_forced_one() -> R {
+    let tmp = tempfile::tempdir()?;
+    let d = tmp.path();
+    let (bp, dt) = setup(d)?;
+    let krl = |correction: &str, extra: &[&str]| -> R<std::process::Output> {
+        Ok(reentry_bin()
+            .args(["krl", "--cell"])
+            .arg(d.join("cell.toml"))
+            .arg("--station")
+            .arg(d.join("station.json"))
+            .arg("--correction")
+            .arg(d.join(correction))
+            .arg("--holes")
+            .arg(d.join("holes.csv"))
+            .arg("--out")
+            .arg(d.join("krl"))
+            .args(extra)
+            .output()?)
+    };
+    let mut other = reentry(&dt, &(dt * bp));
+    other.cell = "another".into();
+    other.save(&d.join("other.json"))?;
+    let o = krl("other.json", &[])?;
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("other.json") && e.contains("cell `another`"),
+        "{e}"
+    );
+    let mut forced = reentry(&dt, &(dt * bp));
+    forced.forced = true;
+    forced.save(&d.join("forced.json"))?;
+    let o = krl("forced.json", &[])?;
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--accept-forced"));
+    assert!(!d.join("krl").exists());
+    let o = krl("forced.json", &["--accept-forced"])?;
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(d.join("krl").join("drill.src").exists());
+    Ok(())
+}
+
+#[test]
 fn controller_files_are_written() -> R {
     let tmp = tempfile::tempdir()?;
     let d = tmp.path();

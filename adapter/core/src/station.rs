@@ -353,6 +353,29 @@ impl ReentryFile {
         frame(path, "correction", &self.correction)
     }
 
+    /// Refuses to use this compensation (read from `path`) in cell `cell_name` when it was
+    /// computed for another cell, or when `compensate --force` wrote it past its
+    /// plausibility check and the caller did not `accept_forced`.
+    pub fn check_usable(&self, path: &Path, cell_name: &str, accept_forced: bool) -> Result<()> {
+        if self.cell != cell_name {
+            return Err(Error::input(
+                Location::file(path).at_field("cell"),
+                format!(
+                    "computed for cell `{}`, not for this cell `{cell_name}`",
+                    self.cell
+                ),
+            ));
+        }
+        if self.forced && !accept_forced {
+            return Err(Error::input(
+                Location::file(path).at_field("forced"),
+                "this compensation was forced past its plausibility check \
+                 (compensate --force); use it only with --accept-forced",
+            ));
+        }
+        Ok(())
+    }
+
     /// ΔT·B_T_P.
     pub fn product_in_base(&self, path: &Path) -> Result<Transform> {
         frame(path, "product_in_base", &self.product_in_base)

@@ -3,8 +3,9 @@
 //! program for the holes (default: the cell's `compensation.work_holes`) and write it.
 //!
 //! The product frame is `product_in_base` of reentry.json (ΔT·B_T_P) when a correction is
-//! given — refused unless it equals its `correction` times station.json's B_T_P — and
-//! station.json's B_T_P otherwise. Every file passes `krl::check` before any is written.
+//! given — refused unless it equals its `correction` times station.json's B_T_P, was
+//! computed for this cell, and (without `--accept-forced`) was not forced past its
+//! plausibility check — and station.json's B_T_P otherwise. Every file passes `krl::check` before any is written.
 //!
 //! The programs drill in the arm configuration (Status) of `calibration.home` (`PTP XHOME`,
 //! then every LIN keeps it); a station.json whose validation records another is refused,
@@ -52,6 +53,10 @@ pub struct Args {
     /// base: {P} coordinates under BASE_DATA[n]; points: coordinates in the current base.
     #[arg(long, value_enum, default_value = "base")]
     pub mode: ModeArg,
+    /// Use a compensation that `compensate --force` wrote past its plausibility check
+    /// (reentry.json `forced`); refused without this flag.
+    #[arg(long)]
+    pub accept_forced: bool,
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
@@ -93,6 +98,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .clone()
         .unwrap_or_else(|| cell.resolve(&cell.compensation.work_holes));
     let holes = read_holes(&holes_path)?;
+    if let Some(c) = &a.correction {
+        ReentryFile::load(c)?.check_usable(c, &cell.name, a.accept_forced)?;
+    }
     let frame = product_in_base(&a.station, a.correction.as_deref())?;
     // The programs drill in the home pose's configuration (PTP XHOME, then LINs keep it):
     // refused when the station was validated in another.

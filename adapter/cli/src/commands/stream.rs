@@ -129,22 +129,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 fn serve(a: Args, bound: impl FnOnce(SocketAddr)) -> anyhow::Result<Out> {
     let cell = Cell::load(&a.cell)?;
     let rf = ReentryFile::load(&a.correction)?;
-    if rf.cell != cell.name {
-        anyhow::bail!(
-            "{}: computed for cell `{}`, but {} is cell `{}`",
-            a.correction.display(),
-            rf.cell,
-            a.cell.display(),
-            cell.name
-        );
-    }
-    if rf.forced && !a.accept_forced {
-        anyhow::bail!(
-            "{}: this compensation was forced past its plausibility check (compensate --force); \
-             stream it only with --accept-forced",
-            a.correction.display()
-        );
-    }
+    rf.check_usable(&a.correction, &cell.name, a.accept_forced)?;
     let delta = rf.correction(&a.correction)?;
     let base = match a.frame {
         Frame::Robot => Transform::identity(),
