@@ -22,7 +22,8 @@
 //! ```
 //! - `--cycles` per server (default 100 000). By default the servers take turns, in
 //!   `--rounds` (default 10) interleaved rounds so machine load hits them alike;
-//!   `--concurrent` runs one sender thread per server, all at once (needs `--spin-us 0`).
+//!   `--concurrent` runs one sender thread per server, all at once (needs `--spin-us 0`),
+//!   each in its own slot of the period so that no two servers' datagrams coincide.
 //! - `--period-us 0` (default) sends the next datagram as soon as the reply is in; `4000`
 //!   paces each sender like a controller (100 000 cycles then take 400 s).
 //! - `--spin-us` (default 10 000): the spin servers' window after each datagram; 0 leaves
@@ -138,14 +139,17 @@ impl Sender {
     fn drive(
         &mut self,
         n: u64,
-        period: Duration,
+        (period, start): (Duration, Instant),
         layout: &RobLayout,
         sen: Option<&SenLayout>,
     ) -> anyhow::Result<()> {
         let mut state = controller_state();
         let (mut out, mut buf) = (Vec::with_capacity(2048), vec![0u8; 65536]);
         let pose = state.rist.unwrap_or_default();
-        let mut next = Instant::now();
+        if let Some(wait) = start.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let mut next = start.max(Instant::now());
         for _ in 0..n {
             let y = ((self.ipoc / 4) % 5000) as f64 * 0.2;
             let p = Cartesian { y, ..pose };
@@ -413,13 +417,18 @@ fn main() -> anyhow::Result<()> {
         // One paced controller per server, all at once (each on the sender CPU).
         std::thread::scope(|scope| -> anyhow::Result<()> {
             let mut jobs = Vec::new();
-            for srv in &mut servers {
+            // Each controller in its own slot of the cycle, as separate controllers would
+            // be: datagrams of different servers never arrive together.
+            let slot = o.period / u32::try_from(servers.len()).unwrap_or(1).max(1);
+            let t0 = Instant::now() + Duration::from_millis(20);
+            for (i, srv) in servers.iter_mut().enumerate() {
                 let check = matches!(srv.running, Running::Stream(..)).then(|| sen.clone());
                 let (layout, s) = (layout.clone(), &mut srv.sender);
-                let (n, period) = (o.cycles, o.period);
+                let n = o.cycles;
+                let timing = (o.period, t0 + slot * u32::try_from(i).unwrap_or(0));
                 jobs.push(scope.spawn(move || -> anyhow::Result<()> {
                     pin(sender_cpu)?;
-                    s.drive(n, period, &layout, check.as_ref())
+                    s.drive(n, timing, &layout, check.as_ref())
                 }));
             }
             for j in jobs {
@@ -433,7 +442,8 @@ fn main() -> anyhow::Result<()> {
         for _round in 0..o.rounds {
             for srv in &mut servers {
                 let check = matches!(srv.running, Running::Stream(..)).then_some(&sen);
-                srv.sender.drive(per_round, o.period, &layout, check)?;
+                srv.sender
+                    .drive(per_round, (o.period, Instant::now()), &layout, check)?;
             }
         }
     }
