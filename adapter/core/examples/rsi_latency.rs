@@ -444,6 +444,11 @@ fn main() -> anyhow::Result<()> {
                 let check = matches!(srv.running, Running::Stream(..)).then_some(&sen);
                 srv.sender
                     .drive(per_round, (o.period, Instant::now()), &layout, check)?;
+                if srv.name.ends_with("-spin") {
+                    // Let it fall back to sleeping before the next server's turn: two
+                    // threads spinning on the servers' CPU would share it by time slices.
+                    std::thread::sleep(o.spin + Duration::from_millis(2));
+                }
             }
         }
     }
