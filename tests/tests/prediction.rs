@@ -8,10 +8,11 @@ use anyhow::{Context, Result};
 use reentry_core::advisor::MAX_CHANGE_FACTOR;
 use reentry_core::station::{Prediction, ReentryFile, StationFile};
 use reentry_core::workflow::run::{
-    Devices, Frames, StageOptions, run_calibrate, run_compensate, run_validate,
+    Frames, StageOptions, run_calibrate, run_compensate, run_validate,
 };
 use reentry_core::workflow::{Silent, WorkflowError};
-use reentry_fixtures::mock::{MockController, MockOptions};
+use reentry_fixtures::demo::{reentry_seed, start_against};
+use reentry_fixtures::mock::MockOptions;
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
 use std::path::Path;
@@ -35,10 +36,7 @@ async fn station_run(
     let file = cell.dir.join("cell.toml");
     let mut sim = SimConfig::from_cell(&cell)?;
     sim.seed = seed;
-    let mock = MockController::start(&cell, &sim, MockOptions::default()).await?;
-    cell.controller.eki = mock.eki_addr().to_string();
-    cell.tracker.source = format!("tcp://{}", mock.tracker_addr());
-    cell.scanner.source = format!("tcp://{}", mock.scanner_addr());
+    let (mock, mut dev) = start_against(&mut cell, &sim, MockOptions::default()).await?;
     let opts = StageOptions {
         cell_file: file,
         fresh: true,
@@ -49,12 +47,11 @@ async fn station_run(
     );
     let station = dir.join("station.json");
     let reentry = dir.join("reentry.json");
-    let mut dev = Devices::connect(&cell, true, true).await?;
     let s = run_calibrate(&cell, &opts, &station, poses, vseed, &mut dev, &Silent).await?;
     let r = s.rehearsal.context("the calibration ran no rehearsal")?;
     assert_eq!(r.scans.len(), 6);
     assert_eq!(r.validation.len(), poses);
-    mock.reenter(seed.wrapping_mul(0x9E37_79B9).wrapping_add(7));
+    mock.reenter(reentry_seed(seed));
     let comp = run_compensate(&cell, &opts, &station, &reentry, false, &mut dev, &Silent).await?;
     let after = run_validate(
         &cell,

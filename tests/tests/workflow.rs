@@ -14,6 +14,7 @@ use reentry_core::workflow::run::{
     run_calibrate, run_compensate, run_validate,
 };
 use reentry_core::workflow::{Progress, Silent, WorkflowError};
+use reentry_fixtures::demo::{Sequence, station_sequence};
 use reentry_fixtures::mock::{EkiEndpoint, Faults, MockController, MockHandle, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
@@ -54,18 +55,26 @@ fn ideal_arm(seed: u64) -> SimConfig {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn whole_workflow_recovers_the_correction_within_its_uncertainty() -> Result<()> {
     let dir = tempfile::tempdir()?;
-    let mock = MockController::start(
-        &panel::builtin_cell()?,
-        &ideal_arm(3),
-        MockOptions::default(),
-    )
-    .await?;
-    let (cell, file) = cell_for(&mock)?;
+    let mut cell = panel::builtin_cell()?;
+    let file = cell.dir.join("cell.toml");
     let station = dir.path().join("station.json");
     let reentry = dir.path().join("reentry.json");
-    let o = opts(&file, false);
-    let mut dev = Devices::connect(&cell, true, true).await?;
-    let s = run_calibrate(&cell, &o, &station, 10, 5, &mut dev, &Silent).await?;
+    let seq = Sequence {
+        cell_path: &file,
+        station_path: &station,
+        reentry_path: &reentry,
+        poses: 10,
+        validation_seed: 5,
+        reentry_seed: 11,
+    };
+    let run = station_sequence(
+        &mut cell,
+        &ideal_arm(3),
+        MockOptions::default(),
+        &seq,
+        &Silent,
+    )
+    .await?;
     assert!(station.exists());
     assert!(
         !journal_path(&station, "calibrate").exists(),
@@ -75,39 +84,14 @@ async fn whole_workflow_recovers_the_correction_within_its_uncertainty() -> Resu
         measurements_path(&station, "calibrate").exists(),
         "raw data kept"
     );
-    let initial = s.validation.context("validation")?;
+    let initial = run.station.validation.context("validation")?;
     assert_eq!(initial.errors_mm.len(), 10);
-    mock.reenter(11);
-    let before = run_validate(
-        &cell,
-        &o,
-        &station,
-        &Frames::Station,
-        "before",
-        10,
-        5,
-        &mut dev,
-        &Silent,
-    )
-    .await?;
-    let c = run_compensate(&cell, &o, &station, &reentry, false, &mut dev, &Silent).await?;
-    let after = run_validate(
-        &cell,
-        &o,
-        &station,
-        &Frames::Compensated(reentry.clone()),
-        "after",
-        10,
-        5,
-        &mut dev,
-        &Silent,
-    )
-    .await?;
+    let (before, c, after) = (run.uncompensated, run.compensation, run.compensated);
 
     // The truth the compensation must find, given the station as calibrated: the product
     // in the current base, relative to the calibrated B_T_P.
     let b_t_p = s_product_in_base(&station)?;
-    let needed = mock.truth().product_in_current_base() * b_t_p.inverse();
+    let needed = run.truth.product_in_current_base() * b_t_p.inverse();
     let est = c.correction;
     let dr = (needed.rotation * est.rotation.inverse()).scaled_axis();
     let dt = needed.translation.vector - est.translation.vector;
@@ -133,12 +117,10 @@ async fn whole_workflow_recovers_the_correction_within_its_uncertainty() -> Resu
     assert_eq!(file.validation.map(|v| v.errors_mm), Some(after.errors_mm));
     assert!(file.removed.is_empty(), "{:?}", file.removed);
     // The controller had the cell's tool: checked, never written.
-    let tool = dev.tool_report().context("tool not checked")?;
+    let tool = run.tool.context("tool not checked")?;
     assert_eq!(tool.action, ToolAction::Verified);
     assert!(tool.difference_mm < 1e-4, "{tool:?}");
-    assert_eq!(mock.eki_stats().tool_writes, 0);
-    drop(dev);
-    mock.shutdown().await;
+    assert_eq!(run.eki.tool_writes, 0);
     Ok(())
 }
 

@@ -22,11 +22,10 @@ use reentry_core::krl::{self, Mode};
 use reentry_core::plot::{PALETTE, Plot, RefLine, Series};
 use reentry_core::points::read_holes;
 use reentry_core::station::{Prediction, Stats, Validation};
-use reentry_core::workflow::run::{
-    Devices, Frames, StageOptions, ToolReport, run_calibrate, run_compensate, run_validate,
-};
+use reentry_core::workflow::run::ToolReport;
+use reentry_fixtures::demo::{Sequence, reentry_seed, station_sequence};
 use reentry_fixtures::krl_host::{DrillOptions, DrillReport, MeanMax, run_drilling, sources_of};
-use reentry_fixtures::mock::{EkiEndpoint, MockController, MockOptions};
+use reentry_fixtures::mock::{EkiEndpoint, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::{SimConfig, Truth};
 use serde::Serialize;
@@ -136,97 +135,36 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
     let station_path = out.join("station.json");
     let reentry_path = out.join("reentry.json");
     let poses = cell.calibration.validation_poses;
-    let vseed = cell.calibration.validation_seed;
     let bars = Bars::new(a.json);
     let rt = runtime()?;
-    let (initial, before, after, dt, truth, needed, predicted, tool) = rt.block_on(async {
-        let eki_endpoint = match a.eki {
+    let options = MockOptions {
+        eki_endpoint: match a.eki {
             Endpoint::Krl => EkiEndpoint::Krl,
             Endpoint::Rust => EkiEndpoint::Rust,
-        };
-        let options = MockOptions {
-            eki_endpoint,
-            ..MockOptions::default()
-        };
-        let mock = MockController::start(&cell, &sim, options).await?;
-        cell.controller.eki = mock.eki_addr().to_string();
-        cell.tracker.source = format!("tcp://{}", mock.tracker_addr());
-        cell.scanner.source = format!("tcp://{}", mock.scanner_addr());
-        let opts = StageOptions {
-            cell_file: cell_path.clone(),
-            fresh: true,
-        };
-        let mut dev = Devices::connect(&cell, true, true).await?;
-        let station =
-            run_calibrate(&cell, &opts, &station_path, poses, vseed, &mut dev, &bars).await?;
-        let initial = station
-            .validation
-            .context("the calibration ran no validation")?;
-        mock.reenter(reentry_seed(a.seed));
-        let before = run_validate(
-            &cell,
-            &opts,
-            &station_path,
-            &Frames::Station,
-            "uncompensated",
-            poses,
-            vseed,
-            &mut dev,
-            &bars,
-        )
-        .await?;
-        let comp = run_compensate(
-            &cell,
-            &opts,
-            &station_path,
-            &reentry_path,
-            false,
-            &mut dev,
-            &bars,
-        )
-        .await?;
-        let after = run_validate(
-            &cell,
-            &opts,
-            &station_path,
-            &Frames::Compensated(reentry_path.clone()),
-            "compensated",
-            poses,
-            vseed,
-            &mut dev,
-            &bars,
-        )
-        .await?;
-        let truth = mock.truth();
-        // What this calibration needs: the true product in the current base, relative to
-        // the calibrated B_T_P (ΔT also absorbs the calibration's own error).
-        let b_t_p = reentry_core::station::StationFile::load(&station_path)?
-            .product_in_base(&station_path)?;
-        let needed = mock.truth().product_in_current_base() * b_t_p.inverse();
-        let tool = dev.tool_report().cloned();
-        drop(dev);
-        mock.shutdown().await;
-        anyhow::Ok((
-            initial,
-            before,
-            after,
-            comp.correction,
-            truth,
-            needed,
-            (
-                comp.file.predicted_max_error_95_mm,
-                comp.fit_max_error_95_mm,
-                comp.file.prediction,
-            ),
-            tool,
-        ))
-    })?;
-    let (predicted, fit_predicted, prediction) = predicted;
-    let truth_dt = truth.correction();
-    let correction_error = error_of(&dt, &truth_dt);
+        },
+        ..MockOptions::default()
+    };
+    let seq = Sequence::of_demo(&cell, &cell_path, &station_path, &reentry_path, a.seed);
+    let run = rt.block_on(station_sequence(&mut cell, &sim, options, &seq, &bars))?;
+    let initial = run
+        .station
+        .validation
+        .context("the calibration ran no validation")?;
+    let (before, after, comp, truth) = (
+        run.uncompensated,
+        run.compensated,
+        run.compensation,
+        run.truth,
+    );
+    let dt = comp.correction;
+    let b_t_p = b_t_p_of(&station_path)?;
+    // What this calibration needs: the true product in the current base, relative to the
+    // calibrated B_T_P (ΔT also absorbs the calibration's own error).
+    let needed = truth.product_in_current_base() * b_t_p.inverse();
+    let correction_error = error_of(&dt, &truth.correction());
     let needed_error = error_of(&dt, &needed);
     write_plots(&out, &initial, &before, &after)?;
-    let product_in_base = dt * b_t_p_of(&station_path)?;
+    let product_in_base = dt * b_t_p;
     write_krl(&cell, &out, &product_in_base)?;
     let krl_executed = KrlExecuted {
         base: execute_krl(&cell, &truth, &product_in_base, Mode::Base)?.error_mm,
@@ -239,12 +177,12 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
         compensated_error_mm: after.error_mm,
         correction_error,
         correction_error_vs_station: needed_error,
-        predicted_max_error_95_mm: predicted,
-        prediction,
+        predicted_max_error_95_mm: comp.file.predicted_max_error_95_mm,
+        prediction: comp.file.prediction,
         krl_executed_error_mm: krl_executed,
-        krl_executed_bound_mm: initial.error_mm.max + fit_predicted,
+        krl_executed_bound_mm: initial.error_mm.max + comp.fit_max_error_95_mm,
         validation_poses: poses,
-        tool,
+        tool: run.tool,
         wall_time_s: t0.elapsed().as_secs_f64(),
         out: out.display().to_string(),
     };
@@ -270,11 +208,6 @@ fn execute_krl(
         &holes,
         &DrillOptions::default(),
     )?)
-}
-
-/// The seed of the demo's platform re-entry (`reentry mock --reenter` takes the same).
-fn reentry_seed(seed: u64) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9).wrapping_add(7)
 }
 
 /// Difference of two corrections: of the translation vectors (mm) and the angle of the
