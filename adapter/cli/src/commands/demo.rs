@@ -223,16 +223,7 @@ fn error_of(est: &Transform, truth: &Transform) -> CorrectionError {
 
 /// Write the built-in cell's files into `dir`; returns the cell file's path.
 fn write_cell(dir: &Path) -> anyhow::Result<PathBuf> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    for (name, text) in [
-        ("cell.toml", panel::CELL_TOML),
-        ("features.csv", panel::FEATURES_CSV),
-        ("reference_holes.csv", panel::REFERENCE_HOLES_CSV),
-        ("holes.csv", panel::WORK_HOLES_CSV),
-    ] {
-        reentry_core::fsutil::write_atomic(&dir.join(name), text.as_bytes())?;
-    }
-    Ok(dir.join("cell.toml"))
+    Ok(panel::write_cell_files(dir)?)
 }
 
 fn write_plots(
