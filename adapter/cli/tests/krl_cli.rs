@@ -21,7 +21,7 @@ fn circle() -> CircleSummary {
 fn provenance() -> Provenance {
     Provenance {
         tool_version: "test".into(),
-        created_utc: "2026-01-01T00:00:00Z".into(),
+        created_utc: reentry_core::station::utc_now_rfc3339(),
         inputs: Vec::new(),
     }
 }
@@ -166,7 +166,7 @@ fn krl_refuses_a_correction_of_another_station() -> R {
 }
 
 #[test]
-fn krl_refuses_a_correction_of_another_cell_and_a_forced_one() -> R {
+fn krl_refuses_a_correction_of_another_cell_a_forced_or_a_stale_one() -> R {
     let tmp = tempfile::tempdir()?;
     let d = tmp.path();
     let (bp, dt) = setup(d)?;
@@ -205,6 +205,18 @@ fn krl_refuses_a_correction_of_another_cell_and_a_forced_one() -> R {
     let o = krl("forced.json", &["--accept-forced"])?;
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(d.join("krl").join("drill.src").exists());
+    // Older than the cell's compensation.max_age_h (default 24 h).
+    let mut old = reentry(&dt, &(dt * bp));
+    old.provenance.created_utc = "2026-01-01T00:00:00Z".into();
+    old.save(&d.join("old.json"))?;
+    std::fs::remove_dir_all(d.join("krl"))?;
+    let o = krl("old.json", &[])?;
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("h old") && e.contains("--accept-stale"), "{e}");
+    assert!(!d.join("krl").exists());
+    let o = krl("old.json", &["--accept-stale"])?;
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     Ok(())
 }
 

@@ -241,6 +241,10 @@ pub struct CompensationSection {
     pub max_rotation_deg: f64,
     /// Remove gross outliers from the fit (reported by name).
     pub robust: bool,
+    /// A reentry.json older than this (hours, from its `provenance.created_utc`) is
+    /// refused by `stream` and `krl` unless `--accept-stale`: the platform may have moved
+    /// since. 0 turns the check off.
+    pub max_age_h: f64,
 }
 
 impl Default for CompensationSection {
@@ -252,6 +256,7 @@ impl Default for CompensationSection {
             max_translation_mm: 20.0,
             max_rotation_deg: 1.0,
             robust: true,
+            max_age_h: 24.0,
         }
     }
 }
@@ -421,6 +426,13 @@ impl Cell {
         }
         if self.krl.approach_mm < 0.0 || !self.krl.approach_mm.is_finite() {
             return bad("krl.approach_mm", "must be ≥ 0".into());
+        }
+        let age = self.compensation.max_age_h;
+        if !(age.is_finite() && age >= 0.0) {
+            return bad(
+                "compensation.max_age_h",
+                format!("must be ≥ 0 hours (0: no limit), got {age}"),
+            );
         }
         if self.krl.holes_per_module == 0 {
             return bad("krl.holes_per_module", "must be ≥ 1".into());

@@ -79,11 +79,7 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 
 /// The current UTC time as RFC 3339 (seconds).
 pub fn utc_now_rfc3339() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    rfc3339(secs)
+    rfc3339(unix_now())
 }
 
 /// RFC 3339 of a Unix time in seconds (proleptic Gregorian, UTC).
@@ -106,6 +102,83 @@ pub fn rfc3339(unix_secs: u64) -> String {
         (rem / 60) % 60,
         rem % 60
     )
+}
+
+/// The Unix time in seconds of an RFC 3339 UTC time as [`rfc3339`] writes it
+/// (`YYYY-MM-DDTHH:MM:SSZ`, optional fractional seconds ignored); `None` for anything else.
+pub fn parse_rfc3339(s: &str) -> Option<u64> {
+    let b = s.as_bytes();
+    let num = |r: std::ops::Range<usize>| -> Option<i64> {
+        let t = s.get(r)?;
+        t.bytes()
+            .all(|c| c.is_ascii_digit())
+            .then(|| t.parse().ok())?
+    };
+    if b.len() < 20
+        || b.get(4) != Some(&b'-')
+        || b.get(7) != Some(&b'-')
+        || !matches!(b.get(10), Some(b'T' | b't'))
+        || b.get(13) != Some(&b':')
+        || b.get(16) != Some(&b':')
+        || !matches!(b.last(), Some(b'Z' | b'z'))
+    {
+        return None;
+    }
+    let frac = s.get(19..s.len() - 1)?;
+    if !(frac.is_empty()
+        || (frac.starts_with('.')
+            && frac.len() > 1
+            && frac[1..].bytes().all(|c| c.is_ascii_digit())))
+    {
+        return None;
+    }
+    let (y, m, d) = (num(0..4)?, num(5..7)?, num(8..10)?);
+    let (hh, mm, ss) = (num(11..13)?, num(14..16)?, num(17..19)?);
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) || hh > 23 || mm > 59 || ss > 60 {
+        return None;
+    }
+    // Days since 1970-01-01 from the civil date (H. Hinnant's algorithm, inverse of the
+    // one in `rfc3339`).
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y.rem_euclid(400);
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    let days = era * 146_097 + doe - 719_468;
+    let secs = days * 86_400 + hh * 3600 + mm * 60 + ss;
+    u64::try_from(secs).ok()
+}
+
+/// What a caller of [`ReentryFile::check_usable`] accepts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Accept {
+    /// A compensation forced past its plausibility check.
+    pub forced: bool,
+    /// A compensation older than `max_age`.
+    pub stale: bool,
+    /// The largest age of a compensation (`None`: any age).
+    pub max_age: Option<std::time::Duration>,
+}
+
+impl Accept {
+    /// The cell's age limit (`compensation.max_age_h`, 0 = none) with the two overrides.
+    pub fn new(max_age_h: f64, forced: bool, stale: bool) -> Self {
+        let max_age = (max_age_h > 0.0 && max_age_h.is_finite())
+            .then(|| std::time::Duration::from_secs_f64(max_age_h * 3600.0));
+        Self {
+            forced,
+            stale,
+            max_age,
+        }
+    }
+}
+
+/// The current Unix time in seconds (0 if the clock is before 1970).
+pub fn unix_now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
 }
 
 /// The residual of one point of a fit.
@@ -353,10 +426,18 @@ impl ReentryFile {
         frame(path, "correction", &self.correction)
     }
 
-    /// Refuses to use this compensation (read from `path`) in cell `cell_name` when it was
-    /// computed for another cell, or when `compensate --force` wrote it past its
-    /// plausibility check and the caller did not `accept_forced`.
-    pub fn check_usable(&self, path: &Path, cell_name: &str, accept_forced: bool) -> Result<()> {
+    /// Refuses to use this compensation (read from `path`) when it was computed for
+    /// another cell than `cell_name`; when `compensate --force` wrote it past its
+    /// plausibility check, unless `accept.forced`; and when it is older than
+    /// `accept.max_age` at `now` (Unix seconds; `None`: no limit), unless `accept.stale`
+    /// — the platform may have moved since.
+    pub fn check_usable(
+        &self,
+        path: &Path,
+        cell_name: &str,
+        now: u64,
+        accept: &Accept,
+    ) -> Result<()> {
         if self.cell != cell_name {
             return Err(Error::input(
                 Location::file(path).at_field("cell"),
@@ -366,12 +447,36 @@ impl ReentryFile {
                 ),
             ));
         }
-        if self.forced && !accept_forced {
+        if self.forced && !accept.forced {
             return Err(Error::input(
                 Location::file(path).at_field("forced"),
                 "this compensation was forced past its plausibility check \
                  (compensate --force); use it only with --accept-forced",
             ));
+        }
+        if let Some(max) = accept.max_age.filter(|_| !accept.stale) {
+            let at = Location::file(path).at_field("provenance.created_utc");
+            let created = parse_rfc3339(&self.provenance.created_utc).ok_or_else(|| {
+                Error::input(
+                    at.clone(),
+                    format!(
+                        "{:?} is not a UTC time (YYYY-MM-DDTHH:MM:SSZ)",
+                        self.provenance.created_utc
+                    ),
+                )
+            })?;
+            let age = now.saturating_sub(created);
+            if age > max.as_secs() {
+                return Err(Error::input(
+                    at,
+                    format!(
+                        "this compensation is {:.1} h old (compensation.max_age_h = {:.1}): \
+                         run compensate after every re-entry, or use it with --accept-stale",
+                        age as f64 / 3600.0,
+                        max.as_secs_f64() / 3600.0
+                    ),
+                ));
+            }
         }
         Ok(())
     }
@@ -395,6 +500,95 @@ pub fn matrix6_rows(m: &nalgebra::Matrix6<f64>) -> [[f64; 6]; 6] {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn rfc3339_parses_what_it_writes() {
+        for secs in [
+            0u64,
+            59,
+            86_399,
+            951_782_400,
+            1_709_164_800,
+            1_797_292_800,
+            4_102_444_800,
+        ] {
+            assert_eq!(
+                parse_rfc3339(&rfc3339(secs)),
+                Some(secs),
+                "{}",
+                rfc3339(secs)
+            );
+        }
+        let mut x = 12_345u64;
+        for _ in 0..2000 {
+            x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1) % 8_000_000_000;
+            assert_eq!(parse_rfc3339(&rfc3339(x)), Some(x));
+        }
+        assert_eq!(
+            parse_rfc3339("2026-12-15T01:02:03.250Z"),
+            parse_rfc3339("2026-12-15T01:02:03Z")
+        );
+        for bad in [
+            "",
+            "2026-12-15",
+            "2026-13-01T00:00:00Z",
+            "2026-12-15T24:00:00Z",
+            "2026-12-15T00:00:00",
+            "2026-12-15T00:00:00+01:00",
+            "20x6-12-15T00:00:00Z",
+            "2026-12-15T00:00:00.Z",
+        ] {
+            assert_eq!(parse_rfc3339(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_stale_compensation_is_refused_unless_accepted() {
+        let mut r = sample_reentry();
+        r.provenance.created_utc = rfc3339(1_000_000);
+        let p = Path::new("reentry.json");
+        let day = Accept::new(24.0, false, false);
+        let cell = r.cell.clone();
+        assert!(
+            r.check_usable(p, &cell, 1_000_000 + 23 * 3600, &day)
+                .is_ok()
+        );
+        let e = r
+            .check_usable(p, &cell, 1_000_000 + 25 * 3600, &day)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("reentry.json") && e.contains("25.0 h old") && e.contains("--accept-stale"),
+            "{e}"
+        );
+        assert!(
+            r.check_usable(
+                p,
+                &cell,
+                1_000_000 + 25 * 3600,
+                &Accept::new(24.0, false, true)
+            )
+            .is_ok()
+        );
+        assert!(
+            r.check_usable(p, &cell, u64::MAX, &Accept::new(0.0, false, false))
+                .is_ok()
+        );
+        r.provenance.created_utc = "yesterday".into();
+        let e = r.check_usable(p, &cell, 0, &day).unwrap_err().to_string();
+        assert!(
+            e.contains("provenance.created_utc") && e.contains("not a UTC time"),
+            "{e}"
+        );
+        r.provenance.created_utc = rfc3339(0);
+        r.forced = true;
+        let e = r.check_usable(p, &cell, 0, &day).unwrap_err().to_string();
+        assert!(e.contains("--accept-forced"), "{e}");
+        assert!(
+            r.check_usable(p, "other", 0, &Accept::new(0.0, true, true))
+                .is_err()
+        );
+    }
     use super::*;
     use crate::frames::Kuka;
 
@@ -413,11 +607,9 @@ mod tests {
         );
     }
 
-    #[test]
-    fn reentry_file_round_trips_and_refuses_bad_frame() {
-        let dir = tempfile::tempdir().unwrap();
+    fn sample_reentry() -> ReentryFile {
         let t = Kuka::new(1.0, 2.0, 3.0, 0.1, 0.05, -0.02).to_transform();
-        let r = ReentryFile {
+        ReentryFile {
             cell: "c".into(),
             correction: FrameJson::from_transform(&t),
             product_in_base: FrameJson::from_transform(&t),
@@ -437,7 +629,13 @@ mod tests {
             forced: false,
             validation: None,
             provenance: Provenance::now(&[]).unwrap(),
-        };
+        }
+    }
+
+    #[test]
+    fn reentry_file_round_trips_and_refuses_bad_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = sample_reentry();
         let p = dir.path().join("reentry.json");
         r.save(&p).unwrap();
         assert_eq!(ReentryFile::load(&p).unwrap(), r);

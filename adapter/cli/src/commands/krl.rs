@@ -4,8 +4,9 @@
 //!
 //! The product frame is `product_in_base` of reentry.json (ΔT·B_T_P) when a correction is
 //! given — refused unless it equals its `correction` times station.json's B_T_P, was
-//! computed for this cell, and (without `--accept-forced`) was not forced past its
-//! plausibility check — and station.json's B_T_P otherwise. Every file passes `krl::check` before any is written.
+//! computed for this cell, and (without `--accept-forced` / `--accept-stale`) was not
+//! forced past its plausibility check and is not older than `compensation.max_age_h` —
+//! and station.json's B_T_P otherwise. Every file passes `krl::check` before any is written.
 //!
 //! The programs drill in the arm configuration (Status) of `calibration.home` (`PTP XHOME`,
 //! then every LIN keeps it); a station.json whose validation records another is refused,
@@ -17,7 +18,7 @@ use reentry_core::frames::Transform;
 use reentry_core::krl::check::check_files;
 use reentry_core::krl::{Mode, render_drilling, set_base_program, write_files};
 use reentry_core::points::read_holes;
-use reentry_core::station::{ReentryFile, StationFile};
+use reentry_core::station::{Accept, ReentryFile, StationFile, unix_now};
 use reentry_core::workflow::Arm;
 use reentry_core::workflow::run::check_configuration;
 use std::path::{Path, PathBuf};
@@ -57,6 +58,9 @@ pub struct Args {
     /// (reentry.json `forced`); refused without this flag.
     #[arg(long)]
     pub accept_forced: bool,
+    /// Use a compensation older than the cell's `compensation.max_age_h`.
+    #[arg(long)]
+    pub accept_stale: bool,
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
@@ -99,7 +103,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|| cell.resolve(&cell.compensation.work_holes));
     let holes = read_holes(&holes_path)?;
     if let Some(c) = &a.correction {
-        ReentryFile::load(c)?.check_usable(c, &cell.name, a.accept_forced)?;
+        let accept = Accept::new(cell.compensation.max_age_h, a.accept_forced, a.accept_stale);
+        ReentryFile::load(c)?.check_usable(c, &cell.name, unix_now(), &accept)?;
     }
     let frame = product_in_base(&a.station, a.correction.as_deref())?;
     // The programs drill in the home pose's configuration (PTP XHOME, then LINs keep it):

@@ -23,7 +23,7 @@ use anyhow::Context;
 use protocols::rsi::config::RsiConfig;
 use reentry_core::cell::Cell;
 use reentry_core::frames::Transform;
-use reentry_core::station::ReentryFile;
+use reentry_core::station::{Accept, ReentryFile, unix_now};
 use reentry_core::stream::{
     Control, EndReason, Mode, Report, Settings, Streamer, Target, Wait, bind,
 };
@@ -89,6 +89,9 @@ pub struct Args {
     /// check (reentry.json `forced`); refused without this flag.
     #[arg(long)]
     pub accept_forced: bool,
+    /// Stream a compensation older than the cell's `compensation.max_age_h`.
+    #[arg(long)]
+    pub accept_stale: bool,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -129,7 +132,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 fn serve(a: Args, bound: impl FnOnce(SocketAddr)) -> anyhow::Result<Out> {
     let cell = Cell::load(&a.cell)?;
     let rf = ReentryFile::load(&a.correction)?;
-    rf.check_usable(&a.correction, &cell.name, a.accept_forced)?;
+    let accept = Accept::new(cell.compensation.max_age_h, a.accept_forced, a.accept_stale);
+    rf.check_usable(&a.correction, &cell.name, unix_now(), &accept)?;
     let delta = rf.correction(&a.correction)?;
     let base = match a.frame {
         Frame::Robot => Transform::identity(),
@@ -316,7 +320,7 @@ mod tests {
             validation: None,
             provenance: Provenance {
                 tool_version: "test".into(),
-                created_utc: "2026-01-01T00:00:00Z".into(),
+                created_utc: reentry_core::station::utc_now_rfc3339(),
                 inputs: Vec::new(),
             },
         };
@@ -337,6 +341,7 @@ mod tests {
             busy_poll: 0.0,
             cpu: None,
             accept_forced: false,
+            accept_stale: false,
             json: true,
         }
     }
