@@ -46,6 +46,7 @@
 
 use crate::frames::Transform;
 use crate::geometry::fit::{FitOptions, RigidFit, rigid_fit};
+use crate::geometry::skew;
 use crate::geometry::stats::chi2_quantile;
 use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 use std::fmt::Write as _;
@@ -196,10 +197,6 @@ pub fn radius_95(cov: &Matrix3<f64>) -> f64 {
     let i = (f.floor() as usize).min(CHI2_STEPS - 1);
     let w = f - i as f64;
     (g * (t[i] * (1.0 - w) + t[i + 1] * w)).sqrt()
-}
-
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// Predicted 95 % error radius (mm) at every work hole for the reference holes `refs`;
