@@ -156,6 +156,10 @@ fn mutated_rsi_datagrams_never_panic() {
                 });
                 assert_eq!(again.ipoc, s.ipoc);
                 assert_eq!(again.other, s.other);
+                // Encoding is a fixed point after one round trip.
+                let mut out2 = Vec::new();
+                again.encode(&mut out2, 4).unwrap();
+                assert_eq!(out2, out);
             }
             Err(e) => {
                 err += 1;
@@ -163,8 +167,12 @@ fn mutated_rsi_datagrams_never_panic() {
                 assert!(!e.to_string().is_empty());
             }
         }
-        // The reusing decoder agrees with the fresh one.
-        assert_eq!(state.decode_into(&m).is_ok(), RobState::decode(&m).is_ok());
+        // The reusing decoder agrees with the fresh one, value for value (nothing of the
+        // previous datagram survives in the reused state).
+        assert_eq!(
+            state.decode_into(&m).map(|()| state.clone()).ok(),
+            RobState::decode(&m).ok()
+        );
 
         let (layout, base) = if i % 3 == 0 {
             (&adapter, adapter_reply.as_slice())
@@ -175,7 +183,11 @@ fn mutated_rsi_datagrams_never_panic() {
         if let Ok(r) = layout.decode(&m) {
             let mut out = Vec::new();
             layout.encode(&r, &mut out).unwrap();
-            assert_eq!(layout.decode(&out).unwrap().ipoc, r.ipoc);
+            let again = layout.decode(&out).unwrap();
+            assert_eq!(again.ipoc, r.ipoc);
+            let mut out2 = Vec::new();
+            layout.encode(&again, &mut out2).unwrap();
+            assert_eq!(out2, out);
         }
     }
     // The mutations exercise both outcomes substantially.
@@ -236,8 +248,13 @@ fn mutated_eki_messages_and_configs_never_panic() {
         let _ = Cmd::peek_id(&m);
         d.push(&m);
         let m = mutate(&mut rng, &ack);
-        if let Ok(a) = Ack::decode(&m) {
-            let _ = a.to_bytes();
+        if let Ok(a) = Ack::decode(&m)
+            && let Ok(bytes) = a.to_bytes()
+        {
+            // Whatever decodes and encodes decodes again, to the same bytes.
+            let again = Ack::decode(&bytes).unwrap();
+            assert_eq!(again.id, a.id);
+            assert_eq!(again.to_bytes().unwrap(), bytes);
         }
         d.push(&m);
         while let Some(f) = d.next_message() {
