@@ -48,6 +48,7 @@ use crate::frames::Transform;
 use crate::geometry::fit::{FitOptions, RigidFit, rigid_fit};
 use crate::geometry::skew;
 use crate::geometry::stats::chi2_quantile;
+use crate::plot::esc;
 use nalgebra::{Matrix3, Point3, Vector2, Vector3};
 use std::fmt::Write as _;
 use std::sync::OnceLock;
@@ -836,13 +837,6 @@ fn heat(t: f64) -> String {
         rgb[1].round() as u8,
         rgb[2].round() as u8
     )
-}
-
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
 
 /// Factor on the scanner's σ above which the change of the reference readings since the

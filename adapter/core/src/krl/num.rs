@@ -43,37 +43,10 @@ impl Fixed3 {
 
 impl fmt::Display for Fixed3 {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mut buf = [0u8; 24];
-        f.write_str(self.write(&mut buf))
-    }
-}
-
-impl Fixed3 {
-    /// Write the digits into `buf` and return them.
-    fn write(self, buf: &mut [u8; 24]) -> &str {
-        let neg = self.0 < 0;
-        let mut n = self.0.unsigned_abs();
-        let mut i = buf.len();
-        for k in 0..4 {
-            if k == 3 {
-                i -= 1;
-                buf[i] = b'.';
-            }
-            i -= 1;
-            buf[i] = b'0' + (n % 10) as u8;
-            n /= 10;
-        }
-        while n > 0 {
-            i -= 1;
-            buf[i] = b'0' + (n % 10) as u8;
-            n /= 10;
-        }
-        if neg {
-            i -= 1;
-            buf[i] = b'-';
-        }
-        // Only ASCII digits, '.' and '-' were written.
-        std::str::from_utf8(&buf[i..]).unwrap_or("0.000")
+        // Integer thousandths: zero has no sign, so `-0.000` cannot be written.
+        let sign = if self.0 < 0 { "-" } else { "" };
+        let n = self.0.unsigned_abs();
+        write!(f, "{sign}{}.{:03}", n / 1000, n % 1000)
     }
 }
 

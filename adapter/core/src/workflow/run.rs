@@ -26,7 +26,7 @@ use super::{
 use crate::cell::Cell;
 use crate::eki::{Command, EkiError, EkiLink, LinkOptions};
 use crate::error::Error;
-use crate::frames::{Kuka, Transform};
+use crate::frames::{Kuka, Transform, rotation_angle_deg};
 use crate::measure::Instrument;
 use crate::points::{Hole, read_holes, read_points};
 use crate::station::{
@@ -145,10 +145,9 @@ async fn controller_tool(link: &mut EkiLink, tool: u8) -> Result<Transform, Work
 
 /// (TCP distance mm, orientation angle degrees) between two tools.
 fn tool_difference(a: &Transform, b: &Transform) -> (f64, f64) {
-    let d = a.inverse() * b;
     (
         (a.translation.vector - b.translation.vector).norm(),
-        d.rotation.angle().to_degrees(),
+        rotation_angle_deg(&(a.inverse() * b)),
     )
 }
 
