@@ -411,9 +411,8 @@ pub async fn run_calibrate(
     };
     let mut station = calibrate(input, link, tracker, &mut journal, progress).await?;
     if poses > 0 {
-        let holes = read_holes(&work_path)?;
+        let holes = station_validation_holes(cell, &arm, &station, station_path, poses, seed)?;
         let b_t_p = station.product_in_base(station_path)?;
-        let holes = validation_holes(&arm, &holes, &b_t_p, poses, seed)?;
         let input = ValidateInput {
             cell,
             arm: &arm,
