@@ -425,10 +425,14 @@ pub(crate) fn parse_f64(tag: &str, attr: &'static str, s: &str) -> Result<f64, D
     }
 }
 
-/// Parses a known integer value.
-pub(crate) fn parse_i64(tag: &str, attr: &'static str, s: &str) -> Result<i64, DatagramError> {
+/// Parses a known integer value (`i64` for `LONG` values, `u64` for `Delay D`).
+pub(crate) fn parse_int<T: std::str::FromStr>(
+    tag: &str,
+    attr: &'static str,
+    s: &str,
+) -> Result<T, DatagramError> {
     trim_xml(s)
-        .parse::<i64>()
+        .parse::<T>()
         .map_err(|_| DatagramError::NotNumeric {
             tag: tag.to_owned(),
             attr,

@@ -21,7 +21,7 @@ use crate::common::Cartesian;
 use crate::common::{AXIS_NAMES, Axes};
 use crate::error::{DatagramError, EncodeError};
 use crate::rsi::config::{ConfigElement, DataType, RsiConfig};
-use crate::rsi::{Item, attrs, parse_f64, parse_i64, parse_ipoc, walk};
+use crate::rsi::{Item, attrs, parse_f64, parse_int, parse_ipoc, walk};
 use crate::xml::{write_escaped, write_fixed, write_i64, write_u64};
 
 /// Decimals written by default (KUKA's SDK writes 6).
@@ -483,11 +483,11 @@ fn store(
         }
         Source::Stop => reply.stop = Some(parse_bool(tag, attr, text)?),
         Source::EStr => reply.estr = Some(text.to_owned()),
-        Source::DiO => reply.dio = Some(parse_i64(tag, attr, text)?),
+        Source::DiO => reply.dio = Some(parse_int(tag, attr, text)?),
         Source::User(key) => {
             let v = match f.ty {
                 DataType::Bool => Value::Bool(parse_bool(tag, attr, text)?),
-                DataType::Long => Value::Long(parse_i64(tag, attr, text)?),
+                DataType::Long => Value::Long(parse_int(tag, attr, text)?),
                 DataType::Double => Value::Double(parse_f64(tag, attr, text)?),
                 DataType::String => Value::Text(text.to_owned()),
             };

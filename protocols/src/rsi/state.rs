@@ -24,7 +24,7 @@
 use crate::common::{AXIS_NAMES, Axes, Cartesian, EXT_AXIS_NAMES};
 use crate::error::{DatagramError, EncodeError};
 use crate::rsi::config::{ConfigElement, RsiConfig};
-use crate::rsi::{Item, attrs, parse_ipoc, read_attrs, set_once, walk};
+use crate::rsi::{Item, attrs, parse_int, parse_ipoc, read_attrs, set_once, walk};
 use crate::xml::{write_escaped, write_fixed, write_u64};
 
 /// Decimals the encoders write by default (a KR C5 sends 4).
@@ -273,14 +273,7 @@ impl RobState {
                             for a in attrs(&c.start) {
                                 let (key, v) = a?;
                                 if key == "D" {
-                                    let t = crate::xml::trim_xml(&v);
-                                    d = Some(t.parse::<u64>().map_err(|_| {
-                                        DatagramError::NotNumeric {
-                                            tag: tag.to_owned(),
-                                            attr: "D",
-                                            value: v.clone().into_owned(),
-                                        }
-                                    })?);
+                                    d = Some(parse_int::<u64>(tag, "D", &v)?);
                                 }
                             }
                             let d = d.ok_or_else(|| DatagramError::MissingValue {
