@@ -147,58 +147,47 @@ pub(crate) fn fast_f64(s: &str) -> Option<f64> {
     Some(if neg { -v } else { v })
 }
 
+/// The escape of byte `c` in an attribute value or text content, `None` when it stands as
+/// it is (every escaped byte is ASCII, so splitting at them keeps UTF-8 intact).
+fn escape(c: u8) -> Option<&'static str> {
+    Some(match c {
+        b'&' => "&amp;",
+        b'<' => "&lt;",
+        b'>' => "&gt;",
+        b'"' => "&quot;",
+        b'\'' => "&apos;",
+        b'\t' => "&#9;",
+        b'\n' => "&#10;",
+        b'\r' => "&#13;",
+        _ => return None,
+    })
+}
+
 /// Appends `s` escaped for use in an attribute value or text content.
 pub(crate) fn write_escaped(out: &mut Vec<u8>, s: &str) {
     let bytes = s.as_bytes();
     let mut from = 0;
     for (i, &c) in bytes.iter().enumerate() {
-        let rep: &[u8] = match c {
-            b'&' => b"&amp;",
-            b'<' => b"&lt;",
-            b'>' => b"&gt;",
-            b'"' => b"&quot;",
-            b'\'' => b"&apos;",
-            b'\t' => b"&#9;",
-            b'\n' => b"&#10;",
-            b'\r' => b"&#13;",
-            _ => continue,
-        };
-        out.extend_from_slice(&bytes[from..i]);
-        out.extend_from_slice(rep);
-        from = i + 1;
+        if let Some(rep) = escape(c) {
+            out.extend_from_slice(&bytes[from..i]);
+            out.extend_from_slice(rep.as_bytes());
+            from = i + 1;
+        }
     }
     out.extend_from_slice(&bytes[from..]);
 }
 
 /// `write_escaped` into a String.
 pub(crate) fn push_escaped(out: &mut String, s: &str) {
-    for ch in s.chars() {
-        match ch {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            '\t' => out.push_str("&#9;"),
-            '\n' => out.push_str("&#10;"),
-            '\r' => out.push_str("&#13;"),
-            c => out.push(c),
+    let mut from = 0;
+    for (i, c) in s.bytes().enumerate() {
+        if let Some(rep) = escape(c) {
+            out.push_str(s.get(from..i).unwrap_or(""));
+            out.push_str(rep);
+            from = i + 1;
         }
     }
-}
-
-/// The unescaped value of an attribute; borrows unless the raw value holds a reference or
-/// characters that XML normalises.
-pub(crate) fn attr_value<'a>(a: &Attribute<'a>) -> Result<Cow<'a, str>, String> {
-    if a.value
-        .bytes()
-        .any(|c| matches!(c, b'&' | b'\t' | b'\n' | b'\r'))
-    {
-        a.normalized_value(XmlVersion::Implicit1_0)
-            .map_err(|e| e.to_string())
-    } else {
-        Ok(a.value.clone())
-    }
+    out.push_str(s.get(from..).unwrap_or(""));
 }
 
 pub(crate) fn is_ws(c: u8) -> bool {
@@ -385,9 +374,9 @@ pub(crate) fn unescape_attr(raw: &str) -> Result<Cow<'_, str>, String> {
     }
 }
 
-/// Returns `Err` if `s` holds anything but XML whitespace.
+/// Whether `s` holds nothing but XML whitespace.
 pub(crate) fn only_whitespace(s: &str) -> bool {
-    s.bytes().all(|c| matches!(c, b' ' | b'\t' | b'\n' | b'\r'))
+    s.bytes().all(is_ws)
 }
 
 /// An owned element tree: name, attributes in document order, concatenated text, children.
@@ -452,7 +441,7 @@ fn node_from_start(e: &BytesStart<'_>) -> Result<Node, String> {
     };
     for a in e.attributes() {
         let a = a.map_err(|e| e.to_string())?;
-        let v = attr_value(&a)?;
+        let v = unescape_attr(&a.value)?;
         node.attrs.push((a.key.as_ref().to_owned(), v.into_owned()));
     }
     Ok(node)
@@ -709,10 +698,13 @@ mod tests {
     #[test]
     fn escaping() {
         let mut out = Vec::new();
-        write_escaped(&mut out, "a<b & \"c\"\n");
-        assert_eq!(out, b"a&lt;b &amp; &quot;c&quot;&#10;");
+        write_escaped(&mut out, "a<b & \"c\"\né'\t\r>");
+        assert_eq!(
+            out,
+            "a&lt;b &amp; &quot;c&quot;&#10;é&apos;&#9;&#13;&gt;".as_bytes()
+        );
         let mut s = String::new();
-        push_escaped(&mut s, "a<b & \"c\"\n");
+        push_escaped(&mut s, "a<b & \"c\"\né'\t\r>");
         assert_eq!(s.as_bytes(), out.as_slice());
     }
 
