@@ -30,10 +30,8 @@
 use super::FitError;
 use super::circle::{Circle, CircleOptions, fit_circle, wrap};
 use super::fit::{FitOptions, RigidFit, rigid_fit};
-use crate::frames::Transform;
-use nalgebra::{
-    Isometry3, Matrix3, Matrix6, Rotation3, SMatrix, Translation3, Unit, UnitQuaternion, Vector3,
-};
+use crate::frames::{Transform, transform_from_parts};
+use nalgebra::{Matrix3, Matrix6, SMatrix, Unit, Vector3};
 
 /// Options of [`base_frame_with`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -251,10 +249,7 @@ pub fn base_frame_with(
     cin.fixed_view_mut::<5, 5>(5, 5)
         .copy_from(&c2.covariance.fixed_view::<5, 5>(0, 0));
     let covariance = jac * cin * jac.transpose();
-    let base_in_tracker = Isometry3::from_parts(
-        Translation3::from(origin),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-    );
+    let base_in_tracker = transform_from_parts(&r, &origin);
     Ok(BaseFrame {
         base_in_tracker,
         circles: [c1, c2],
@@ -318,7 +313,7 @@ mod tests {
             "{v}"
         );
     }
-    use nalgebra::{Cholesky, Point3};
+    use nalgebra::{Cholesky, Isometry3, Point3, Rotation3, Translation3, UnitQuaternion};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};
