@@ -19,9 +19,10 @@
 //! (`.rsix`, drawn in RSIVisual) is not generated: its object names are documented in the
 //! generated program.
 
+use super::drill::DataDat;
 use super::names::{check_ident, printable};
 use super::num::Fixed3;
-use super::{KrlError, KrlFile, finish};
+use super::{KrlError, KrlFile, render, setting};
 use crate::cell::Cell;
 use crate::error::{Error, Result};
 use askama::Template;
@@ -42,13 +43,6 @@ pub const RSI_CONTEXT: &str = "ReEntry.rsix";
 pub const EKI_PROGRAM: &str = "reentry_eki";
 /// Name of the RSI program.
 pub const RSI_PROGRAM: &str = "reentry_rsi";
-
-fn setting(field: &str, reason: impl Into<String>) -> KrlError {
-    KrlError::Setting {
-        field: field.into(),
-        reason: reason.into(),
-    }
-}
 
 fn parse_addr(field: &str, s: &str) -> Result<SocketAddr, KrlError> {
     s.parse::<SocketAddr>().map_err(|_| {
@@ -201,30 +195,6 @@ struct RsiSrc<'a> {
     max_t: Fixed3,
     max_r: Fixed3,
     max_ax: Fixed3,
-}
-
-#[derive(Template)]
-#[template(path = "krl/data.dat", escape = "none")]
-struct EmptyDat<'a> {
-    name: &'a str,
-    comments: &'a [String],
-    home: Option<&'a [Fixed3; 6]>,
-    frames: &'a [FrameNone],
-}
-
-/// Never constructed: the RSI data list declares no frames.
-struct FrameNone {
-    prefix: &'static str,
-    label: String,
-    v: [Fixed3; 6],
-}
-
-fn render<T: Template>(file: &str, t: &T) -> Result<KrlFile, KrlError> {
-    let text = t.render().map_err(|e| KrlError::Render {
-        file: file.to_string(),
-        reason: e.to_string(),
-    })?;
-    finish(file.to_string(), &text)
 }
 
 fn op_no(name: &str) -> Result<usize, KrlError> {
@@ -475,7 +445,7 @@ pub fn render_controller_files(cell: &Cell, adapter_ip: Option<&str>) -> Result<
         )?,
         render(
             &format!("{RSI_PROGRAM}.dat"),
-            &EmptyDat {
+            &DataDat {
                 name: RSI_PROGRAM,
                 comments: &rsi_comments[..1],
                 home: None,

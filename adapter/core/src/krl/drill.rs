@@ -15,7 +15,7 @@
 
 use super::names::{FastMap, MAX_IDENT, Registry, check_ident, printable, sanitize};
 use super::num::Fixed3;
-use super::{KrlError, KrlFile, Mode, finish};
+use super::{KrlError, KrlFile, Mode, render, setting};
 use crate::cell::Cell;
 use crate::frames::{Kuka, Transform, abc_from_rotation};
 use crate::points::Hole;
@@ -70,7 +70,7 @@ struct HoleRef<'a> {
 }
 
 /// A `FRAME` declaration of a `.dat`, named `prefix` + `label`.
-struct FrameDecl<'a> {
+pub(super) struct FrameDecl<'a> {
     prefix: &'static str,
     label: &'a str,
     v: [Fixed3; 6],
@@ -107,13 +107,15 @@ struct ProgramSrc<'a> {
     cycle: &'a Cycle,
 }
 
+/// A `.dat` data list: the home pose and frame declarations, when any (the RSI
+/// program's has neither).
 #[derive(Template)]
 #[template(path = "krl/data.dat", escape = "none")]
-struct DataDat<'a> {
-    name: &'a str,
-    comments: &'a [String],
-    home: Option<&'a [Fixed3; 6]>,
-    frames: &'a [FrameDecl<'a>],
+pub(super) struct DataDat<'a> {
+    pub(super) name: &'a str,
+    pub(super) comments: &'a [String],
+    pub(super) home: Option<&'a [Fixed3; 6]>,
+    pub(super) frames: &'a [FrameDecl<'a>],
 }
 
 #[derive(Template)]
@@ -123,14 +125,6 @@ struct SetBaseSrc<'a> {
     comments: &'a [String],
     base: u32,
     point: &'a str,
-}
-
-fn render<T: Template>(file: &str, t: &T) -> Result<KrlFile, KrlError> {
-    let text = t.render().map_err(|e| KrlError::Render {
-        file: file.to_string(),
-        reason: e.to_string(),
-    })?;
-    finish(file.to_string(), &text)
 }
 
 fn fx(v: f64, what: impl FnOnce() -> String) -> Result<Fixed3, KrlError> {
@@ -148,13 +142,6 @@ fn pose6(
         *o = fx(v, what)?;
     }
     Ok(out)
-}
-
-fn setting(field: &str, reason: impl Into<String>) -> KrlError {
-    KrlError::Setting {
-        field: field.into(),
-        reason: reason.into(),
-    }
 }
 
 /// A derived name (program + suffix), in the case style of the program name.

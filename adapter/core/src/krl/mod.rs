@@ -156,6 +156,23 @@ impl From<KrlError> for Error {
     }
 }
 
+/// Render template `t` as controller file `file` ([`finish`]: ASCII, CRLF).
+pub(crate) fn render<T: askama::Template>(file: &str, t: &T) -> Result<KrlFile, KrlError> {
+    let text = t.render().map_err(|e| KrlError::Render {
+        file: file.to_string(),
+        reason: e.to_string(),
+    })?;
+    finish(file.to_string(), &text)
+}
+
+/// A [`KrlError::Setting`] of cell field `field`.
+pub(crate) fn setting(field: &str, reason: impl Into<String>) -> KrlError {
+    KrlError::Setting {
+        field: field.into(),
+        reason: reason.into(),
+    }
+}
+
 /// Turn rendered text (LF line endings) into a controller file: refuses non-ASCII and
 /// carriage returns in the text, converts every line ending to CRLF and ends the file with
 /// one.
