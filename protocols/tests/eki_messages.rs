@@ -288,7 +288,12 @@ fn encoder_refuses_out_of_range_and_non_finite() {
     assert_eq!(out, b"x");
     let mut a = full_ack();
     a.axis = Some([f64::NAN; 6]);
-    assert!(a.encode(&mut out).is_err());
+    assert_eq!(
+        a.encode(&mut out),
+        Err(EncodeError::NonFinite {
+            field: "Ack/Axis/@A1".into()
+        })
+    );
     a = full_ack();
     a.msg = Some("m".repeat(20_000));
     assert!(matches!(

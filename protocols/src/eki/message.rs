@@ -295,15 +295,17 @@ fn put_int(out: &mut Vec<u8>, name: &str, v: u32) {
     let _ = write!(out, " {name}=\"{v}\"");
 }
 
+/// Writes `<Pos X=".." …/>`; `fields` are the EKI tag paths (`CMD_POS`/`ACK_POS`) an error
+/// names.
 fn put_cart(
     out: &mut Vec<u8>,
-    root: &str,
+    fields: &[&str; 8],
     c: &Cartesian,
     st: Option<(Option<u8>, Option<u8>)>,
 ) -> Result<(), EncodeError> {
     out.extend_from_slice(b"<Pos");
-    for (n, v) in Cartesian::NAMES.iter().zip(c.to_array()) {
-        put_real(out, n, v, &format!("{root}/Pos/@{n}"))?;
+    for ((n, v), field) in Cartesian::NAMES.iter().zip(c.to_array()).zip(fields) {
+        put_real(out, n, v, field)?;
     }
     if let Some((s, t)) = st {
         if let Some(s) = s {
@@ -317,10 +319,11 @@ fn put_cart(
     Ok(())
 }
 
-fn put_axes(out: &mut Vec<u8>, root: &str, a: &Axes) -> Result<(), EncodeError> {
+/// Writes `<Axis A1=".." …/>`; `fields` as for [`put_cart`].
+fn put_axes(out: &mut Vec<u8>, fields: &[&str; 6], a: &Axes) -> Result<(), EncodeError> {
     out.extend_from_slice(b"<Axis");
-    for (n, v) in AXIS_NAMES.iter().zip(a) {
-        put_real(out, n, *v, &format!("{root}/Axis/@{n}"))?;
+    for ((n, v), field) in AXIS_NAMES.iter().zip(a).zip(fields) {
+        put_real(out, n, *v, field)?;
     }
     out.extend_from_slice(b"/>");
     Ok(())
@@ -430,7 +433,7 @@ impl Cmd {
             Op::PtpAxis { axes, vel } => {
                 put_real(out, "Vel", *vel, "Cmd/@Vel")?;
                 out.push(b'>');
-                put_axes(out, "Cmd", axes)?;
+                put_axes(out, &CMD_AXIS, axes)?;
             }
             Op::Ptp {
                 pos,
@@ -441,7 +444,7 @@ impl Cmd {
                 put_real(out, "Vel", *vel, "Cmd/@Vel")?;
                 bt(out, Some(*base), Some(*tool));
                 out.push(b'>');
-                put_cart(out, "Cmd", &pos.cart, Some((pos.s, pos.t)))?;
+                put_cart(out, &CMD_POS, &pos.cart, Some((pos.s, pos.t)))?;
             }
             Op::Lin {
                 pos,
@@ -452,7 +455,7 @@ impl Cmd {
                 put_real(out, "Vel", *vel, "Cmd/@Vel")?;
                 bt(out, Some(*base), Some(*tool));
                 out.push(b'>');
-                put_cart(out, "Cmd", pos, None)?;
+                put_cart(out, &CMD_POS, pos, None)?;
             }
             Op::GetPose { base, tool } => {
                 bt(out, Some(*base), Some(*tool));
@@ -461,12 +464,12 @@ impl Cmd {
             Op::SetBase { base, frame } => {
                 bt(out, Some(*base), None);
                 out.push(b'>');
-                put_cart(out, "Cmd", frame, None)?;
+                put_cart(out, &CMD_POS, frame, None)?;
             }
             Op::SetTool { tool, frame } => {
                 bt(out, None, Some(*tool));
                 out.push(b'>');
-                put_cart(out, "Cmd", frame, None)?;
+                put_cart(out, &CMD_POS, frame, None)?;
             }
             Op::Last | Op::Ping => out.push(b'>'),
         }
@@ -581,10 +584,10 @@ impl Ack {
         }
         out.push(b'>');
         if let Some(p) = &self.pos {
-            put_cart(out, "Ack", &p.cart, Some((p.s, p.t)))?;
+            put_cart(out, &ACK_POS, &p.cart, Some((p.s, p.t)))?;
         }
         if let Some(a) = &self.axis {
-            put_axes(out, "Ack", a)?;
+            put_axes(out, &ACK_AXIS, a)?;
         }
         if let Some(m) = self.msg.as_deref().filter(|m| !m.is_empty()) {
             out.extend_from_slice(b"<Msg>");
@@ -649,7 +652,7 @@ impl Ack {
 }
 
 // ---------------------------------------------------------------------------------------
-// Decoding helpers
+// Decoding helpers (the tag paths are also the encoders' error fields)
 
 const CMD_POS: [&str; 8] = [
     "Cmd/Pos/@X",
