@@ -589,14 +589,7 @@ fn min_max(it: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// Centroid and the two principal directions (largest spread first) of a point set.
 pub fn principal_axes(points: &[Vector3<f64>]) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-    let n = points.len().max(1) as f64;
-    let c = points.iter().sum::<Vector3<f64>>() / n;
-    let s: Matrix3<f64> = points.iter().map(|p| (p - c) * (p - c).transpose()).sum();
-    let e = s.symmetric_eigen();
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]));
-    let u: Vector3<f64> = e.eigenvectors.column(order[0]).into_owned();
-    let v: Vector3<f64> = e.eigenvectors.column(order[1]).into_owned();
+    let (c, _, [u, v, _]) = crate::geometry::principal_axes(points);
     (c, u, v)
 }
 

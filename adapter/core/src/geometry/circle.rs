@@ -23,7 +23,7 @@
 //! from the commanded joint angles. Points are only flagged (χ²(2) test of each point's
 //! distance at the Bonferroni level α/n), never removed.
 
-use super::{FitError, stats};
+use super::{FitError, principal_axes, stats};
 use nalgebra::{Matrix3, Matrix4, Matrix6, SymmetricEigen, Unit, Vector3, Vector4, Vector6};
 
 /// Options of [`fit_circle`].
@@ -360,21 +360,12 @@ pub fn fit_circle(points: &[Vector3<f64>], opts: &CircleOptions) -> Result<Circl
         });
     }
     // Plane.
-    let m = points.iter().sum::<Vector3<f64>>() / n as f64;
-    let scatter = points.iter().fold(Matrix3::zeros(), |acc, p| {
-        acc + (p - m) * (p - m).transpose()
-    });
-    let e = SymmetricEigen::new(scatter);
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&i, &j| e.eigenvalues[j].total_cmp(&e.eigenvalues[i]));
-    let (l1, l2) = (e.eigenvalues[order[0]], e.eigenvalues[order[1]]);
+    let (m, [l1, l2, _], [e1, _, n0]) = principal_axes(points);
     if l1.is_nan() || l1 <= 0.0 || l2 <= 1e-18 * l1 {
         return Err(FitError::Degenerate {
             reason: "the points are collinear (or coincide): they define no circle".into(),
         });
     }
-    let e1 = e.eigenvectors.column(order[0]).into_owned();
-    let n0 = e.eigenvectors.column(order[2]).into_owned();
     let e2 = n0.cross(&e1);
     let (u, v): (Vec<f64>, Vec<f64>) = points
         .iter()

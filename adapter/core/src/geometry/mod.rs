@@ -174,6 +174,29 @@ impl From<FitError> for Error {
     }
 }
 
+/// Principal axes of a point set: its centroid, the eigenvalues of its scatter matrix
+/// Σ (p − c)(p − c)ᵀ largest first, and the matching unit eigenvectors.
+pub(crate) fn principal_axes(
+    points: &[nalgebra::Vector3<f64>],
+) -> (
+    nalgebra::Vector3<f64>,
+    [f64; 3],
+    [nalgebra::Vector3<f64>; 3],
+) {
+    let n = points.len().max(1) as f64;
+    let c = points.iter().sum::<nalgebra::Vector3<f64>>() / n;
+    let scatter: nalgebra::Matrix3<f64> =
+        points.iter().map(|p| (p - c) * (p - c).transpose()).sum();
+    let e = scatter.symmetric_eigen();
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| e.eigenvalues[j].total_cmp(&e.eigenvalues[i]));
+    (
+        c,
+        order.map(|k| e.eigenvalues[k]),
+        order.map(|k| e.eigenvectors.column(k).into_owned()),
+    )
+}
+
 /// The skew-symmetric matrix [v]× with [v]×·u = v × u.
 pub(crate) fn skew(v: &nalgebra::Vector3<f64>) -> nalgebra::Matrix3<f64> {
     nalgebra::Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
