@@ -606,3 +606,36 @@ impl RobLayout {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Reusing a state keeps its buffers: after the first datagram, decoding the same shape
+    /// again neither grows nor moves the root type or the `other` arena.
+    #[test]
+    fn steady_state_decoding_keeps_the_buffers() {
+        let datagram = include_str!("../../testdata/rsi_packets.txt")
+            .lines()
+            .find(|l| l.starts_with("<Rob"))
+            .unwrap_or_default();
+        let mut s = RobState::default();
+        s.decode_into(datagram.as_bytes()).unwrap();
+        assert!(!s.other.is_empty() && !s.rob_type.is_empty());
+        let buffers = |s: &RobState| {
+            (
+                (s.rob_type.as_ptr(), s.rob_type.capacity()),
+                (s.other.text.as_ptr(), s.other.text.capacity()),
+                (s.other.elems.as_ptr(), s.other.elems.capacity()),
+                (s.other.attrs.as_ptr(), s.other.attrs.capacity()),
+            )
+        };
+        let before = buffers(&s);
+        let first = s.clone();
+        for _ in 0..100 {
+            s.decode_into(datagram.as_bytes()).unwrap();
+        }
+        assert_eq!(buffers(&s), before);
+        assert_eq!(s, first);
+    }
+}
