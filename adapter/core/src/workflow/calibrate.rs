@@ -3,7 +3,7 @@
 
 use super::journal::{Device, Journal};
 use super::targets::{SweepStop, sweep_stops};
-use super::{Arm, Mover, Progress, Recorder, WorkflowError, vec3};
+use super::{Arm, Mover, Progress, Recorder, WorkflowError};
 use crate::cell::Cell;
 use crate::eki::EkiLink;
 use crate::frames::FrameJson;
@@ -71,7 +71,7 @@ pub async fn calibrate(
             None => (rec.take(STAGE_FEATURES, &f.name, None, None).await?, false),
         };
         progress.step(&f.name, resumed);
-        measured.push(vec3(&r.p));
+        measured.push(Vector3::from(r.p));
     }
     progress.end();
     let nominal = input.features.coords();
@@ -136,7 +136,7 @@ async fn sweep(
             }
         };
         progress.step(&s.name, resumed);
-        out.push((vec3(&r.p), r.angle_deg.unwrap_or(s.angle_deg)));
+        out.push((Vector3::from(r.p), r.angle_deg.unwrap_or(s.angle_deg)));
     }
     progress.end();
     Ok(out)

@@ -3,7 +3,7 @@
 
 use super::journal::{Device, Journal};
 use super::targets::scan_pose;
-use super::{Arm, Mover, Progress, Recorder, WorkflowError, vec3};
+use super::{Arm, Mover, Progress, Recorder, WorkflowError};
 use crate::advisor::{MAX_CHANGE_FACTOR, RehearsalModel};
 use crate::cell::{Cell, CompensationSection};
 use crate::eki::EkiLink;
@@ -119,7 +119,7 @@ pub(crate) async fn scan_holes(
                 h.name
             ))
         })?;
-        let q = pose.to_transform() * Point3::from(vec3(&r.p));
+        let q = pose.to_transform() * Point3::from(r.p);
         measured.push(q.coords);
         nominal.push((b_t_p * Point3::from(h.p)).coords);
     }

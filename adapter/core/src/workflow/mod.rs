@@ -360,7 +360,3 @@ impl<'a> Recorder<'a> {
         Ok(r)
     }
 }
-
-fn vec3(p: &[f64; 3]) -> Vector3<f64> {
-    Vector3::new(p[0], p[1], p[2])
-}

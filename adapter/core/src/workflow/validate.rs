@@ -4,7 +4,7 @@
 
 use super::journal::{Device, Journal};
 use super::targets::hole_pose;
-use super::{Arm, Mover, Progress, Recorder, WorkflowError, vec3};
+use super::{Arm, Mover, Progress, Recorder, WorkflowError};
 use crate::cell::Cell;
 use crate::eki::EkiLink;
 use crate::frames::Transform;
@@ -91,7 +91,7 @@ pub(crate) async fn validate_vectors(
             }
         };
         progress.step(&name, resumed);
-        let in_p = p_t_m * Point3::from(vec3(&r.p));
+        let in_p = p_t_m * Point3::from(r.p);
         errors.push(in_p.coords - h.p);
     }
     progress.end();
