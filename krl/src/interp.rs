@@ -1145,18 +1145,7 @@ impl<'p> Interpreter<'p> {
             },
             Expr::Builtin(b, args) => self.builtin(host, f, *b, args)?,
             Expr::External(name, args) => {
-                let mut vals = Vec::with_capacity(args.len());
-                let mut outs = vec![];
-                for (k, a) in args.iter().enumerate() {
-                    match a {
-                        Arg::In(e) => vals.push(self.eval_expr(host, f, e)?),
-                        Arg::Out(p) => {
-                            let offs = self.offsets(host, f, &p.steps)?;
-                            vals.push(self.read_raw(host, f, p.root, &offs, &p.name)?);
-                            outs.push((p.root, offs, k, p.name.clone()));
-                        }
-                    }
-                }
+                let (mut vals, outs) = self.eval_args(host, f, args)?;
                 let res = match host.call(name, &mut vals) {
                     None => {
                         return Err(Fault::Msg(
@@ -1172,10 +1161,7 @@ impl<'p> Interpreter<'p> {
                     }
                     Some(Ok(v)) => v,
                 };
-                for (root, offs, k, pname) in outs {
-                    let v = std::mem::replace(&mut vals[k], Value::Unset);
-                    self.write(host, f, root, &offs, v, false, &pname)?;
-                }
+                self.write_back(host, f, &mut vals, outs)?;
                 res
             }
         })
@@ -1188,18 +1174,7 @@ impl<'p> Interpreter<'p> {
         b: Builtin,
         args: &[Arg],
     ) -> R<Value> {
-        let mut vals = Vec::with_capacity(args.len());
-        let mut outs = vec![];
-        for (k, a) in args.iter().enumerate() {
-            match a {
-                Arg::In(e) => vals.push(self.eval_expr(host, f, e)?),
-                Arg::Out(p) => {
-                    let offs = self.offsets(host, f, &p.steps)?;
-                    vals.push(self.read_raw(host, f, p.root, &offs, &p.name)?);
-                    outs.push((p.root, offs, k, p.name.clone()));
-                }
-            }
-        }
+        let (mut vals, outs) = self.eval_args(host, f, args)?;
         let real = |v: &Value| num(v);
         let domain = |x: f64, what: &str| -> R<f64> {
             if x.is_finite() {
@@ -1327,13 +1302,52 @@ impl<'p> Interpreter<'p> {
                 }
             }
         };
+        self.write_back(host, f, &mut vals, outs)?;
+        Ok(result)
+    }
+
+    /// The argument values of a built-in or external function, OUT ones read from their
+    /// place, and where each OUT one goes back ([`Self::write_back`]).
+    fn eval_args(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        args: &[Arg],
+    ) -> R<(Vec<Value>, Vec<OutArg>)> {
+        let mut vals = Vec::with_capacity(args.len());
+        let mut outs = vec![];
+        for (k, a) in args.iter().enumerate() {
+            match a {
+                Arg::In(e) => vals.push(self.eval_expr(host, f, e)?),
+                Arg::Out(p) => {
+                    let offs = self.offsets(host, f, &p.steps)?;
+                    vals.push(self.read_raw(host, f, p.root, &offs, &p.name)?);
+                    outs.push((p.root, offs, k, p.name.clone()));
+                }
+            }
+        }
+        Ok((vals, outs))
+    }
+
+    /// Write the OUT arguments of [`Self::eval_args`] back to their places.
+    fn write_back(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        vals: &mut [Value],
+        outs: Vec<OutArg>,
+    ) -> R<()> {
         for (root, offs, k, pname) in outs {
             let v = std::mem::replace(&mut vals[k], Value::Unset);
             self.write(host, f, root, &offs, v, false, &pname)?;
         }
-        Ok(result)
+        Ok(())
     }
 }
+
+/// An OUT argument of a built-in or external function: its place (root and offsets), its
+/// index in the argument values and its name for messages.
+type OutArg = (Root, Vec<usize>, usize, Arc<str>);
 
 fn into_error(e: Fault, file: &Arc<str>, line: u32) -> Error {
     match e {
