@@ -1404,7 +1404,15 @@ mod tests {
         let mut removed = fit.removed.clone();
         removed.sort_unstable();
         assert_eq!(removed, vec![10, 2000, 5999]);
-        assert!((fit.sigma_mm - 0.02).abs() < 0.002);
+        // σ̂ from 3·(n − 3) − 6 residual dof has relative sd 1/√(2·dof) (≈ 0.53 % here):
+        // within 5 of those.
+        let dof = (3 * (n - 3) - 6) as f64;
+        let tol = 5.0 * 0.02 / (2.0 * dof).sqrt();
+        assert!(
+            (fit.sigma_mm - 0.02).abs() < tol,
+            "σ̂ {} ± {tol}",
+            fit.sigma_mm
+        );
     }
 
     #[test]
