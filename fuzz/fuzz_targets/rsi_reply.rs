@@ -1,4 +1,5 @@
-//! Fuzz `<Sen>` decoding with the adapter's default layout; decoded replies re-encode.
+//! Fuzz `<Sen>` decoding with the adapter's default layout; decoded replies re-encode, decode
+//! again with the same IPOC and re-encode to the same bytes.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -10,13 +11,13 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(r) = layout.decode(data) {
         let mut out = Vec::new();
         if layout.encode(&r, &mut out).is_ok() {
-            assert_eq!(
-                layout
-                    .decode(&out)
-                    .expect("re-encoded reply must decode")
-                    .ipoc,
-                r.ipoc
-            );
+            let again = layout.decode(&out).expect("re-encoded reply must decode");
+            assert_eq!(again.ipoc, r.ipoc);
+            let mut out2 = Vec::new();
+            layout
+                .encode(&again, &mut out2)
+                .expect("re-decoded reply must encode");
+            assert_eq!(out2, out);
         }
     }
 });

@@ -1,4 +1,5 @@
-//! Fuzz `<Rob>` decoding; whatever decodes must re-encode and decode again.
+//! Fuzz `<Rob>` decoding; whatever decodes must re-encode and decode again, with the same
+//! IPOC and other elements, and re-encode to the same bytes.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -10,6 +11,12 @@ fuzz_target!(|data: &[u8]| {
         if s.encode(&mut out, 4).is_ok() {
             let again = RobState::decode(&out).expect("re-encoded datagram must decode");
             assert_eq!(again.ipoc, s.ipoc);
+            assert_eq!(again.other, s.other);
+            let mut out2 = Vec::new();
+            again
+                .encode(&mut out2, 4)
+                .expect("re-decoded datagram must encode");
+            assert_eq!(out2, out);
         }
     }
 });
