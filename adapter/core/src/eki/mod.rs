@@ -165,7 +165,7 @@ pub struct LinkOptions {
     pub command_timeout: Duration,
     /// Idle time after which a `PING` is sent.
     pub heartbeat: Duration,
-    /// Connection attempts after a drop before giving up.
+    /// Connection attempts after a drop before giving up (at least one is made).
     pub reconnect_attempts: u32,
     /// First back-off delay; doubles per attempt up to `backoff_max`.
     pub backoff: Duration,
@@ -416,7 +416,8 @@ impl Session {
         self.conn = None;
         let mut delay = self.opts.backoff;
         let mut last_err = String::new();
-        for attempt in 0..self.opts.reconnect_attempts.max(1) {
+        let attempts = self.opts.reconnect_attempts.max(1);
+        for attempt in 0..attempts {
             if attempt > 0 {
                 tokio::time::sleep(delay).await;
                 delay = (delay * 2).min(self.opts.backoff_max);
@@ -435,10 +436,7 @@ impl Session {
         }
         Err(EkiError::Unreachable {
             peer: self.addr.clone(),
-            reason: format!(
-                "gave up after {} reconnect attempts: {last_err}",
-                self.opts.reconnect_attempts
-            ),
+            reason: format!("gave up after {attempts} reconnect attempts: {last_err}"),
         })
     }
 
