@@ -357,8 +357,7 @@ impl Cell {
 
     /// Read and parse a cell file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+        let text = crate::fsutil::read_text(path)?;
         Self::parse(&text, path)
     }
 

@@ -1,9 +1,16 @@
 //! Atomic file output: write to a temporary name in the same directory, sync, rename.
 //! A failed or interrupted write never leaves a partial file under the final name.
+//! Also [`read_text`], the one way an input file is read into a string (its I/O error
+//! names the file); parsing is the job of the module that owns the format.
 
 use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::Path;
+
+/// The whole file as UTF-8 text; the error names the file.
+pub fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::io(format!("reading {}", path.display()), e))
+}
 
 /// Write `bytes` to `path` atomically (temporary file + fsync + rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {

@@ -11,6 +11,7 @@
 //! row order ([`match_by_name`]). This module reads and writes files; it does no fitting.
 
 use crate::error::{Error, Location, Result};
+use crate::fsutil::read_text;
 use nalgebra::{Unit, Vector3};
 use std::collections::{HashMap, HashSet};
 use std::fmt::Write as _;
@@ -293,10 +294,6 @@ pub fn parse_holes(text: &str, origin: &str) -> Result<Vec<Hole>> {
 pub fn read_holes(path: &Path) -> Result<Vec<Hole>> {
     let text = read_text(path)?;
     parse_holes(&text, &path.display().to_string())
-}
-
-fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::io(format!("reading {}", path.display()), e))
 }
 
 /// Pair the points of two files by name. Refuses names present in one file only.

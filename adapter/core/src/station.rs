@@ -359,8 +359,7 @@ pub struct ReentryFile {
 }
 
 fn load_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::io(format!("reading {}", path.display()), e))?;
+    let text = crate::fsutil::read_text(path)?;
     serde_json::from_str(&text)
         .map_err(|e| Error::input(Location::file(path).at_line(e.line()), e.to_string()))
 }
