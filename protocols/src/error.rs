@@ -103,6 +103,16 @@ pub enum ConfigError {
     },
 }
 
+impl ConfigError {
+    /// [`ConfigError::Invalid`] for field `what` holding `value`.
+    pub(crate) fn invalid(what: &'static str, value: &str) -> ConfigError {
+        ConfigError::Invalid {
+            what,
+            value: value.to_owned(),
+        }
+    }
+}
+
 /// Why a message could not be encoded. Nothing is left in the output buffer on error.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum EncodeError {

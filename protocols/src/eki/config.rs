@@ -369,7 +369,7 @@ impl EkiConfig {
                         cfg.external.role = Some(match t {
                             "Client" => Role::Client,
                             "Server" => Role::Server,
-                            _ => return Err(invalid("EXTERNAL/TYPE", t)),
+                            _ => return Err(ConfigError::invalid("EXTERNAL/TYPE", t)),
                         })
                     }
                     _ => cfg.external.other.push(other(c)),
@@ -386,7 +386,7 @@ impl EkiConfig {
                             "Program" => Environment::Program,
                             "Submit" => Environment::Submit,
                             "System" => Environment::System,
-                            _ => return Err(invalid("INTERNAL/ENVIRONMENT", t)),
+                            _ => return Err(ConfigError::invalid("INTERNAL/ENVIRONMENT", t)),
                         })
                     }
                     "BUFFERING" => {
@@ -404,7 +404,7 @@ impl EkiConfig {
                         i.protocol = Some(match t {
                             "TCP" => Protocol::Tcp,
                             "UDP" => Protocol::Udp,
-                            _ => return Err(invalid("INTERNAL/PROTOCOL", t)),
+                            _ => return Err(ConfigError::invalid("INTERNAL/PROTOCOL", t)),
                         })
                     }
                     "MESSAGES" => {
@@ -545,15 +545,8 @@ impl EkiConfig {
     }
 }
 
-fn invalid(what: &'static str, value: &str) -> ConfigError {
-    ConfigError::Invalid {
-        what,
-        value: value.to_owned(),
-    }
-}
-
 fn parse_num<T: std::str::FromStr>(s: &str, what: &'static str) -> Result<T, ConfigError> {
-    s.trim().parse().map_err(|_| invalid(what, s))
+    s.trim().parse().map_err(|_| ConfigError::invalid(what, s))
 }
 
 fn opt_num<T: std::str::FromStr>(
@@ -598,7 +591,7 @@ fn section(root: &Node, name: &'static str) -> Result<Vec<EkiElement>, ConfigErr
         return Ok(Vec::new());
     };
     if sec.child("RAW").is_some() {
-        return Err(invalid(name, "RAW (only XML is supported)"));
+        return Err(ConfigError::invalid(name, "RAW (only XML is supported)"));
     }
     let Some(xml) = sec.child("XML") else {
         return Ok(Vec::new());
@@ -608,7 +601,9 @@ fn section(root: &Node, name: &'static str) -> Result<Vec<EkiElement>, ConfigErr
         let tag = e.attr("Tag").ok_or(ConfigError::Missing("ELEMENT Tag"))?;
         let ty = match e.attr("Type") {
             None => None,
-            Some(t) => Some(EkiType::parse(t).ok_or_else(|| invalid("ELEMENT Type", t))?),
+            Some(t) => {
+                Some(EkiType::parse(t).ok_or_else(|| ConfigError::invalid("ELEMENT Type", t))?)
+            }
         };
         out.push(EkiElement {
             tag: tag.to_owned(),

@@ -208,20 +208,16 @@ impl RsiConfig {
         };
         let ip_number = text_of("IP_NUMBER")?.to_owned();
         let port_s = text_of("PORT")?;
-        let port = port_s.parse::<u16>().map_err(|_| ConfigError::Invalid {
-            what: "PORT",
-            value: port_s.to_owned(),
-        })?;
+        let port = port_s
+            .parse::<u16>()
+            .map_err(|_| ConfigError::invalid("PORT", port_s))?;
         let sentype = text_of("SENTYPE")?.to_owned();
         let onlysend = match cfg.child("ONLYSEND").map(Node::trimmed_text) {
             None => false,
             Some(s) if s.eq_ignore_ascii_case("TRUE") => true,
             Some(s) if s.eq_ignore_ascii_case("FALSE") => false,
             Some(s) => {
-                return Err(ConfigError::Invalid {
-                    what: "ONLYSEND",
-                    value: s.to_owned(),
-                });
+                return Err(ConfigError::invalid("ONLYSEND", s));
             }
         };
         let extra = cfg
@@ -318,34 +314,26 @@ fn elements(section: &Node) -> Result<Vec<ConfigElement>, ConfigError> {
     for n in list.children.iter().filter(|c| c.name == "ELEMENT") {
         let tag = n.attr("TAG").ok_or(ConfigError::Missing("ELEMENT TAG"))?;
         if tag.is_empty() || tag.split('.').count() > 2 || tag.split('.').any(str::is_empty) {
-            return Err(ConfigError::Invalid {
-                what: "ELEMENT TAG",
-                value: tag.to_owned(),
-            });
+            return Err(ConfigError::invalid("ELEMENT TAG", tag));
         }
         let ty_s = n.attr("TYPE").ok_or(ConfigError::Missing("ELEMENT TYPE"))?;
-        let ty = DataType::parse(ty_s).ok_or_else(|| ConfigError::Invalid {
-            what: "ELEMENT TYPE",
-            value: ty_s.to_owned(),
-        })?;
+        let ty = DataType::parse(ty_s).ok_or_else(|| ConfigError::invalid("ELEMENT TYPE", ty_s))?;
         let ix = n.attr("INDX").ok_or(ConfigError::Missing("ELEMENT INDX"))?;
         let index = if ix.trim().eq_ignore_ascii_case("INTERNAL") {
             Index::Internal
         } else {
-            Index::Channel(ix.trim().parse().map_err(|_| ConfigError::Invalid {
-                what: "ELEMENT INDX",
-                value: ix.to_owned(),
-            })?)
+            Index::Channel(
+                ix.trim()
+                    .parse()
+                    .map_err(|_| ConfigError::invalid("ELEMENT INDX", ix))?,
+            )
         };
         let holdon = match n.attr("HOLDON").map(str::trim) {
             None => None,
             Some("1") => Some(true),
             Some("0") => Some(false),
             Some(other) => {
-                return Err(ConfigError::Invalid {
-                    what: "ELEMENT HOLDON",
-                    value: other.to_owned(),
-                });
+                return Err(ConfigError::invalid("ELEMENT HOLDON", other));
             }
         };
         out.push(ConfigElement {
