@@ -976,20 +976,15 @@ impl RehearsalModel {
     /// Predicted 95 % error (mm) at hole `p` (in {P}) of a station with B_T_P `b_t_p`.
     pub fn predicted_95(&self, b_t_p: &Transform, p: &Vector3<f64>) -> f64 {
         let x = (b_t_p * Point3::from(*p)).coords;
-        // Current-base axes → {P}: inverse rotation of ΔT·B_T_P.
-        let to_p = (self.fit.transform * b_t_p)
-            .rotation
-            .inverse()
-            .to_rotation_matrix()
-            .into_inner();
-        // TRE of the new noise alone: the fit's TRE rescaled from its σ to σ_n.
+        // TRE of the new noise alone: the fit's TRE rescaled from its σ to σ_n. Only its
+        // trace enters, which no rotation of the axes (e.g. into {P}) changes.
         let scale = if self.fit.sigma_mm > 0.0 {
             (self.sigma_new_mm / self.fit.sigma_mm).powi(2)
         } else {
             0.0
         };
-        let tre = to_p * self.fit.position_covariance(&x) * to_p.transpose() * scale;
-        (self.rehearsed_95_mm.powi(2) + tre.trace()).sqrt()
+        let tre_trace = self.fit.position_covariance(&x).trace() * scale;
+        (self.rehearsed_95_mm.powi(2) + tre_trace).sqrt()
     }
 
     /// Whether the readings agree with the rehearsal:
