@@ -1440,6 +1440,8 @@ mod tests {
             })
             .count();
         let frac = inside as f64 / n as f64;
+        // Binomial sd √(0.95·0.05/n) = 0.0015: the band is 3.9 of those and also holds
+        // the approximation's own coverage error for this covariance.
         assert!((frac - 0.95).abs() < 0.006, "{frac}");
     }
 
@@ -1485,6 +1487,7 @@ mod tests {
         let ratio = sq_err / trials as f64 / target_cov.trace();
         assert!((ratio - 1.0).abs() < 0.1, "TRE ratio {ratio}");
         let cover = inside as f64 / trials as f64;
+        // Binomial sd √(0.95·0.05/4000) = 0.0034: 3.5 of those.
         assert!((cover - 0.95).abs() < 0.012, "95 % radius covers {cover}");
         // The predicted sd is small but not zero for six holes: sanity of scale.
         assert!(pred.predicted_error_sd(&target) > sigma / 3.0);
