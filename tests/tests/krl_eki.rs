@@ -19,9 +19,7 @@ use std::path::{Path, PathBuf};
 fn cell_for(mock: &MockHandle) -> Result<(Cell, PathBuf)> {
     let mut cell = panel::builtin_cell()?;
     let file = cell.dir.join("cell.toml");
-    cell.controller.eki = mock.eki_addr().to_string();
-    cell.tracker.source = format!("tcp://{}", mock.tracker_addr());
-    cell.scanner.source = format!("tcp://{}", mock.scanner_addr());
+    mock.point_cell(&mut cell);
     Ok((cell, file))
 }
 
