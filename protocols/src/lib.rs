@@ -3,8 +3,8 @@
 //! matters it is an argument.
 //!
 //! - [`rsi`]: RobotSensorInterface over UDP — `<Rob>` datagrams ([`rsi::state`]), `<Sen>`
-//!   replies ([`rsi::reply`]), the RSI Ethernet config file ([`rsi::config`]), an IPOC
-//!   tracker ([`rsi::session`]).
+//!   replies ([`rsi::reply`]), the RSI Ethernet config file ([`rsi::config`]). The IPOC,
+//!   `Delay` and link bookkeeping of a stream is `reentry_core::stream::session`.
 //! - [`eki`]: EthernetKRL over TCP — our `<Cmd>`/`<Ack>` protocol (the contract the KRL
 //!   server program and the mock implement, documented there), the stream deframer, the
 //!   EthernetKRL config file.

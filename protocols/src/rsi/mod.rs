@@ -6,13 +6,11 @@
 //! - [`state`]: `<Rob>` datagrams: [`state::RobState`] decode/encode, [`state::RobLayout`].
 //! - [`reply`]: `<Sen>` replies: [`reply::SenLayout`] (precomputed from a config's RECEIVE
 //!   list), [`reply::SenReply`].
-//! - [`session`]: a small sans-IO tracker of IPOC gaps and late replies (time is an argument).
 //!
 //! Nothing here opens a socket or reads a clock.
 
 pub mod config;
 pub mod reply;
-pub mod session;
 pub mod state;
 
 use std::borrow::Cow;
