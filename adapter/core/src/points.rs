@@ -184,6 +184,14 @@ impl<'a> Table<'a> {
         })
     }
 
+    fn req_vec3(&self, row: &(usize, Vec<String>), cols: [&str; 3]) -> Result<Vector3<f64>> {
+        Ok(Vector3::new(
+            self.req_num(row, cols[0])?,
+            self.req_num(row, cols[1])?,
+            self.req_num(row, cols[2])?,
+        ))
+    }
+
     fn name(&self, row: &(usize, Vec<String>), seen: &mut HashSet<String>) -> Result<String> {
         let loc = || Location::file(self.origin).at_line(row.0).at_field("name");
         let name = self
@@ -205,11 +213,7 @@ pub fn parse_points(text: &str, origin: &str) -> Result<PointSet> {
     let mut points = Vec::with_capacity(t.rows.len());
     for row in &t.rows {
         let name = t.name(row, &mut seen)?;
-        let p = Vector3::new(
-            t.req_num(row, "x")?,
-            t.req_num(row, "y")?,
-            t.req_num(row, "z")?,
-        );
+        let p = t.req_vec3(row, ["x", "y", "z"])?;
         let sigma = t.num(row, "sigma")?;
         let weight = t.num(row, "weight")?;
         for (col, v) in [("sigma", sigma), ("weight", weight)] {
@@ -255,16 +259,8 @@ pub fn parse_holes(text: &str, origin: &str) -> Result<Vec<Hole>> {
     let mut holes = Vec::with_capacity(t.rows.len());
     for row in &t.rows {
         let name = t.name(row, &mut seen)?;
-        let p = Vector3::new(
-            t.req_num(row, "x")?,
-            t.req_num(row, "y")?,
-            t.req_num(row, "z")?,
-        );
-        let a = Vector3::new(
-            t.req_num(row, "i")?,
-            t.req_num(row, "j")?,
-            t.req_num(row, "k")?,
-        );
+        let p = t.req_vec3(row, ["x", "y", "z"])?;
+        let a = t.req_vec3(row, ["i", "j", "k"])?;
         let norm = a.norm();
         if (norm - 1.0).abs() > 1e-3 {
             return Err(Error::input(
