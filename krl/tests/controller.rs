@@ -8,11 +8,13 @@
 //!   every hole with RSI on.
 #![allow(clippy::unwrap_used, clippy::field_reassign_with_default)]
 
+#[path = "support/golden.rs"]
+mod golden;
+
 use krl::eki::EkiChannel;
 use krl::rsi::RsiState;
 use krl::sim::NominalHost;
 use krl::{ErrorKind, Interpreter, Program, Source};
-use nalgebra::{Unit, Vector3};
 use protocols::common::Cartesian;
 use protocols::eki::config::EkiConfig;
 use protocols::eki::message::{Ack, Cmd, Op, Pose, Status, code};
@@ -20,7 +22,6 @@ use reentry_core::cell::Cell;
 use reentry_core::frames::Kuka;
 use reentry_core::krl::controller::{EKI_CHANNEL, EKI_PROGRAM, RSI_CONTEXT, RSI_PROGRAM};
 use reentry_core::krl::{KrlFile, Mode, render_controller_files, render_drilling};
-use reentry_core::points::Hole;
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 
@@ -184,40 +185,10 @@ fn generated_eki_server_speaks_the_adapters_protocol() {
 
 #[test]
 fn generated_rsi_program_drills_under_rsi() {
-    // The golden cell of reentry-core's KRL tests: 5 holes, 2 per module.
-    let mut cell = Cell::default();
-    cell.name = "golden".into();
-    cell.krl.holes_per_module = 2;
-    cell.krl.approach_mm = 40.0;
-    cell.krl.roll_reference = [0.0, 0.0, 1.0];
-    cell.controller.base = 3;
-    cell.controller.tool = 2;
-    cell.tool = Kuka::new(12.5, -3.0, 410.0, 0.0, -90.0, 0.0);
-    let hole = |name: &str, p: [f64; 3], axis: [f64; 3], line: usize| Hole {
-        name: name.into(),
-        p: Vector3::from(p),
-        axis: Unit::new_normalize(Vector3::from(axis)),
-        diameter: None,
-        depth: None,
-        line,
-    };
-    let holes = vec![
-        hole("H-001", [100.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 2),
-        hole(
-            "H-002",
-            [100.0, 150.0, 20.0],
-            [-0.984_807_753, 0.0, 0.173_648_177_7],
-            3,
-        ),
-        hole(
-            "H-003",
-            [90.0, 300.0, 50.0],
-            [-0.866_025_403_8, 0.5, 0.0],
-            4,
-        ),
-    ];
-    let pb = Kuka::new(2150.0, -310.0, 640.0, 178.0, 0.4, -0.25).to_transform();
-    let mut files = render_drilling(&cell, &holes, &pb, Mode::Points).unwrap();
+    // The golden cell of reentry-core's KRL tests (2 holes per module), its first 3 holes.
+    let (cell, holes, pb) = golden::cell();
+    let holes = &holes[..3];
+    let mut files = render_drilling(&cell, holes, &pb, Mode::Points).unwrap();
     files.extend(render_controller_files(&cell, Some("192.168.1.20")).unwrap());
     let mut src = sources(&files, &[".src", ".dat"]);
     src.retain(|s| !s.name.starts_with(EKI_PROGRAM));
