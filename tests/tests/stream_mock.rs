@@ -42,9 +42,7 @@ const BOUND: Duration = Duration::from_secs(20);
 fn cell_for(mock: &MockHandle) -> Result<(Cell, PathBuf)> {
     let mut cell = panel::builtin_cell()?;
     let file = cell.dir.join("cell.toml");
-    cell.controller.eki = mock.eki_addr().to_string();
-    cell.tracker.source = format!("tcp://{}", mock.tracker_addr());
-    cell.scanner.source = format!("tcp://{}", mock.scanner_addr());
+    mock.point_cell(&mut cell);
     cell.rsi.max_step_mm = 0.1;
     cell.rsi.max_step_deg = 0.005;
     // A loaded 2-core test machine may stall a thread for tens of ms.
