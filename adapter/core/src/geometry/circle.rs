@@ -24,7 +24,7 @@
 //! distance at the Bonferroni level α/n), never removed.
 
 use super::{FitError, principal_axes, stats};
-use nalgebra::{Matrix3, Matrix4, Matrix6, SymmetricEigen, Unit, Vector3, Vector4, Vector6};
+use nalgebra::{Matrix4, Matrix6, SymmetricEigen, Unit, Vector3, Vector4, Vector6};
 
 /// Options of [`fit_circle`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,17 +102,6 @@ pub struct Circle {
 }
 
 impl Circle {
-    /// Covariance (mm²) of the centre.
-    pub fn center_covariance(&self) -> Matrix3<f64> {
-        self.covariance.fixed_view::<3, 3>(0, 0).into_owned()
-    }
-
-    /// Covariance of the unit normal vector (rank 2, rad²).
-    pub fn normal_covariance(&self) -> Matrix3<f64> {
-        let t = nalgebra::Matrix3x2::from_columns(&self.tangent);
-        t * self.covariance.fixed_view::<2, 2>(3, 3) * t.transpose()
-    }
-
     /// The phase (rad) of a point about the centre, counter-clockwise about the normal from
     /// `tangent[0]`.
     pub fn phase(&self, p: &Vector3<f64>) -> f64 {

@@ -20,11 +20,6 @@ impl CsvSource {
         })
     }
 
-    /// A source over points already read.
-    pub fn from_set(set: PointSet) -> Self {
-        Self { set }
-    }
-
     /// The point called `name`.
     pub fn measure(&self, name: &str) -> Result<Measurement> {
         let p = self.set.by_name(name).ok_or_else(|| {
