@@ -629,29 +629,6 @@ pub fn positioning_covariance(
     Some((s * (3.0 / dof as f64), dof))
 }
 
-/// Predicted covariance (mm²) of the drilled-hole error at `x` (FROM coordinates of the
-/// fit, e.g. B_T_P·P) after a compensation `fit`: Σ_r + TRE(x), the TRE with the fit's σ
-/// raised to at least `sigma_floor_mm` (an estimate from few residuals can be small by
-/// chance; the floor is what the calibration says one reference hole is worth). The TRE
-/// is expressed in the frame of `positioning` by `to_frame` (a rotation matrix mapping the
-/// fit's TO axes to it).
-pub fn predicted_covariance(
-    fit: &RigidFit,
-    x: &Vector3<f64>,
-    sigma_floor_mm: f64,
-    to_frame: &Matrix3<f64>,
-    positioning: &Matrix3<f64>,
-) -> Matrix3<f64> {
-    let s = fit.sigma_mm.max(sigma_floor_mm);
-    let scale = if fit.sigma_mm > 0.0 {
-        (s / fit.sigma_mm).powi(2)
-    } else {
-        1.0
-    };
-    let tre = fit.position_covariance(x) * scale;
-    to_frame * tre * to_frame.transpose() + positioning
-}
-
 /// How often actual errors fell within their predicted 95 % radius.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Coverage {

@@ -57,16 +57,6 @@ impl Provenance {
             inputs,
         })
     }
-
-    /// Add an in-memory input (e.g. a built-in cell) by its bytes.
-    pub fn with_bytes(mut self, role: &str, name: &str, bytes: &[u8]) -> Self {
-        self.inputs.push(InputDigest {
-            role: role.into(),
-            path: name.into(),
-            sha256: sha256_hex(bytes),
-        });
-        self
-    }
 }
 
 /// Lower-case hex SHA-256.
