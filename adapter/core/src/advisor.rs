@@ -1260,11 +1260,13 @@ mod tests {
                 c.fraction()
             );
         }
-        // A general anisotropic covariance (radius within ~2 %: coverage within ~1 %).
+        // A general anisotropic covariance: the radius is approximate, its true coverage
+        // here is 0.9513 (10⁶ independent draws, sd 0.0002), so 0.002 of bias plus the
+        // sampling band.
         let a = Matrix3::new(0.05, 0.01, 0.0, 0.01, 0.02, 0.004, 0.0, 0.004, 0.01);
         let c = gaussian_coverage(&a, radius_95(&a), n, 12);
         assert!(
-            (c.fraction() - 0.95).abs() < 0.01 + 3.0 * c.binomial_sd(0.95),
+            (c.fraction() - 0.95).abs() < 0.002 + 3.0 * c.binomial_sd(0.95),
             "{}",
             c.fraction()
         );
