@@ -190,6 +190,13 @@ pub struct RobotModel {
     pub limits: [JointLimit; 6],
 }
 
+/// How far a move from `current` to joints `q` is, as [`RobotModel::ik_nearest`] ranks
+/// solutions: the largest joint change first, then the sum of squared changes (degrees).
+pub fn joint_move_cost(q: &[f64; 6], current: &[f64; 6]) -> (f64, f64) {
+    let d = q.iter().zip(current).map(|(a, b)| (a - b).abs());
+    (d.clone().fold(0.0, f64::max), d.map(|x| x * x).sum())
+}
+
 impl RobotModel {
     /// The KR 500 R2830 with its nominal dimensions and the joint ranges of its data
     /// sheet: A1 ±185°, A2 −130..+20°, A3 −100..+144°, A4 ±350°, A5 ±120°, A6 ±350°.
@@ -317,17 +324,11 @@ impl RobotModel {
         base_t_flange: &Transform,
         current: &[f64; 6],
     ) -> Result<IkSolution, IkError> {
-        let cost = |q: &[f64; 6]| {
-            let d = q.iter().zip(current).map(|(a, b)| (a - b).abs());
-            let max = d.clone().fold(0.0, f64::max);
-            let ss: f64 = d.map(|x| x * x).sum();
-            (max, ss)
-        };
         let best = self
             .solve(base_t_flange, Some(current))
             .iter()
             .flat_map(|q| self.turn_variants(q))
-            .map(|q| (cost(&q), q))
+            .map(|q| (joint_move_cost(&q, current), q))
             .min_by(|(a, _), (b, _)| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
         match best {
             Some((_, q)) => Ok(self.solution(q)),

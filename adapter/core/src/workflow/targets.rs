@@ -129,14 +129,10 @@ pub fn reach_in(
             reason,
         });
     }
-    let cost = |q: &[f64; 6]| {
-        let d = q.iter().zip(current).map(|(a, b)| (a - b).abs());
-        (d.clone().fold(0.0, f64::max), d.map(|x| x * x).sum::<f64>())
-    };
     let best = all
         .iter()
         .filter(|s| s.status == status)
-        .map(|s| (cost(&s.joints), s))
+        .map(|s| (crate::robot::joint_move_cost(&s.joints, current), s))
         .min_by(|(a, _), (b, _)| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
     match best {
         Some((_, s)) => Ok(*s),
