@@ -102,7 +102,8 @@ pub fn parse_rfc3339(s: &str) -> Option<u64> {
         let t = s.get(r)?;
         t.bytes()
             .all(|c| c.is_ascii_digit())
-            .then(|| t.parse().ok())?
+            .then(|| t.parse().ok())
+            .flatten()
     };
     if b.len() < 20
         || b.get(4) != Some(&b'-')
