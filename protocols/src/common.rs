@@ -1,6 +1,6 @@
 //! Value types shared by the RSI and EKI messages: a KUKA Cartesian pose `X Y Z A B C`
 //! (millimetres, degrees) and six axis values. Plain data, no conversion to matrices here
-//! (that lives in `reentry-core`'s `frames`).
+//! (that lives in `reentry-station`'s `frames`).
 
 /// A KUKA Cartesian frame or correction: position in mm, orientation A, B, C in degrees
 /// with R = Rz(A)·Ry(B)·Rx(C).

@@ -4,7 +4,7 @@
 //!
 //! - [`rsi`]: RobotSensorInterface over UDP — `<Rob>` datagrams ([`rsi::state`]), `<Sen>`
 //!   replies ([`rsi::reply`]), the RSI Ethernet config file ([`rsi::config`]). The IPOC,
-//!   `Delay` and link bookkeeping of a stream is `reentry_core::stream::session`.
+//!   `Delay` and link bookkeeping of a stream is `reentry_stream::session`.
 //! - [`eki`]: EthernetKRL over TCP — our `<Cmd>`/`<Ack>` protocol (the contract the KRL
 //!   server program and the mock implement, documented there), the stream deframer, the
 //!   EthernetKRL config file.

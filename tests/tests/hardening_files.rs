@@ -9,10 +9,10 @@
 //! one, to see them fail).
 
 use nalgebra::Point3;
-use reentry_core::frames::{FrameJson, Kuka, Transform};
-use reentry_core::robot::{HOME, RobotModel};
-use reentry_core::station::{CircleSummary, Provenance, ReentryFile, StationFile, rfc3339};
-use reentry_core::workflow::journal::{Device, Journal, Record};
+use reentry_kinematics::frames::{FrameJson, Kuka, Transform};
+use reentry_kinematics::robot::{HOME, RobotModel};
+use reentry_station::station::{CircleSummary, Provenance, ReentryFile, StationFile, rfc3339};
+use reentry_station::workflow::journal::{Device, Journal, Record};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -152,16 +152,16 @@ fn station_of(cell: &str, bp: &Transform) -> StationFile {
         covariance: [[0.0; 6]; 6],
         validation: None,
         rehearsal: None,
-        method: reentry_core::cell::CompensationMethod::Cad,
+        method: reentry_station::cell::CompensationMethod::Cad,
         tracked: None,
-        provenance: provenance(reentry_core::station::utc_now_rfc3339()),
+        provenance: provenance(reentry_station::station::utc_now_rfc3339()),
     }
 }
 
 fn reentry_of(cell: &str, dt: &Transform, bp: &Transform, created_utc: String) -> ReentryFile {
     ReentryFile {
         cell: cell.into(),
-        method: reentry_core::cell::CompensationMethod::Cad,
+        method: reentry_station::cell::CompensationMethod::Cad,
         correction: FrameJson::from_transform(dt),
         product_in_base: FrameJson::from_transform(&(dt * bp)),
         covariance: [[0.0; 6]; 6],
@@ -200,7 +200,7 @@ impl Setup {
         let dt = Kuka::new(2.5, -1.2, 0.4, 0.1, -0.05, 0.02).to_transform();
         station_of("t", &bp).save(&d.join("station.json"))?;
         station_of("other", &bp).save(&d.join("station_other.json"))?;
-        let now = reentry_core::station::utc_now_rfc3339();
+        let now = reentry_station::station::utc_now_rfc3339();
         reentry_of("t", &dt, &bp, now.clone()).save(&d.join("reentry.json"))?;
         reentry_of("other", &dt, &bp, now.clone()).save(&d.join("reentry_other.json"))?;
         let mut forced = reentry_of("t", &dt, &bp, now);
@@ -442,7 +442,7 @@ fn item05_future_and_impossible_dates_are_refused() -> R {
     // A date a minute ahead (clock skew) is accepted.
     let bp = Kuka::new(2000.0, 100.0, 300.0, 10.0, 0.5, -0.3).to_transform();
     let dt = Kuka::new(2.5, -1.2, 0.4, 0.1, -0.05, 0.02).to_transform();
-    let soon = rfc3339(reentry_core::station::unix_now() + 60);
+    let soon = rfc3339(reentry_station::station::unix_now() + 60);
     reentry_of("t", &dt, &bp, soon).save(&s.p("reentry_soon.json"))?;
     assert_ok(&s.krl(&out, &["--correction", "reentry_soon.json"])?);
     Ok(())
@@ -671,7 +671,7 @@ fn item12_a_file_past_the_cap_is_refused_without_reading_it() -> R {
     let dir = tempfile::tempdir()?;
     let big = dir.path().join("big.csv");
     // Sparse: 1 GiB + 1 byte on the file system's say, no blocks written.
-    std::fs::File::create(&big)?.set_len(reentry_core::fsutil::MAX_TEXT_BYTES + 1)?;
+    std::fs::File::create(&big)?.set_len(reentry_station::fsutil::MAX_TEXT_BYTES + 1)?;
     let b = dir.path().join("x.csv");
     std::fs::write(&b, "name,x,y,z\nA,0,0,0\n")?;
     let t0 = std::time::Instant::now();
@@ -793,7 +793,7 @@ fn item19_compensate_checks_its_out_path_before_connecting() -> R {
 fn item19_a_write_error_names_the_target_not_the_temp_file() -> R {
     // /proc refuses new files, even to root: the first step (the temporary file) fails.
     let target = Path::new("/proc/reentry-hardening-test.json");
-    let e = reentry_core::fsutil::write_atomic(target, b"{}")
+    let e = reentry_station::fsutil::write_atomic(target, b"{}")
         .err()
         .map(|e| e.to_string())
         .unwrap_or_default();

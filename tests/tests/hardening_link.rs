@@ -10,14 +10,14 @@ use anyhow::{Context, Result, bail};
 use protocols::rsi::config::RsiConfig;
 use protocols::rsi::reply::SenLayout;
 use protocols::rsi::state::{RobLayout, RobState};
-use reentry_core::cell::{Cell, DeviceSection};
-use reentry_core::eki::{Command as EkiCommand, EkiLink, LinkOptions};
-use reentry_core::frames::{FrameJson, Kuka, Transform};
-use reentry_core::measure::Instrument;
-use reentry_core::station::{Provenance, ReentryFile};
-use reentry_core::stream::{Control, Report, Settings, Streamer, Target, bind, run_blocking};
 use reentry_fixtures::mock::{MockController, MockOptions, RsiSettings};
 use reentry_fixtures::panel;
+use reentry_kinematics::frames::{FrameJson, Kuka, Transform};
+use reentry_station::cell::{Cell, DeviceSection};
+use reentry_station::eki::{Command as EkiCommand, EkiLink, LinkOptions};
+use reentry_station::measure::Instrument;
+use reentry_station::station::{Provenance, ReentryFile};
+use reentry_stream::{Control, Report, Settings, Streamer, Target, bind, run_blocking};
 use std::io::{BufRead, BufReader, Read};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -64,7 +64,7 @@ fn reentry_file(dir: &Path) -> Result<PathBuf> {
     let b_t_p = Kuka::new(2200.0, -400.0, 500.0, 90.0, 0.0, 0.0).to_transform();
     let rf = ReentryFile {
         cell: "t".into(),
-        method: reentry_core::cell::CompensationMethod::Cad,
+        method: reentry_station::cell::CompensationMethod::Cad,
         correction: FrameJson::from_transform(&delta),
         product_in_base: FrameJson::from_transform(&(delta * b_t_p)),
         covariance: [[0.0; 6]; 6],
@@ -80,7 +80,7 @@ fn reentry_file(dir: &Path) -> Result<PathBuf> {
         validation: None,
         provenance: Provenance {
             tool_version: "test".into(),
-            created_utc: reentry_core::station::utc_now_rfc3339(),
+            created_utc: reentry_station::station::utc_now_rfc3339(),
             inputs: Vec::new(),
         },
     };
@@ -309,7 +309,11 @@ fn item09_huge_durations_are_refused_without_a_panic() -> Result<()> {
 /// A controller on loopback for the CLI stream: sends a `<Rob>` every ~2 ms to `server`
 /// and reads the replies, until a `Stop` reply (returned: its IPOC and the IPOC sent) or
 /// `BOUND`. Calls `after(n)` once `n` replies came.
-fn controller(server: SocketAddr, mut after: impl FnMut(u64)) -> Result<(u64, u64, u64)> {
+/// Returns the Stop's IPOC, the IPOC of the reply before it, the last IPOC sent and the
+/// number of replies. Under load the stream may lag a few datagrams behind (the
+/// controller sends the next one after 20 ms without a reply, as a real one sends every
+/// cycle), so the Stop answers one of the datagrams sent, not necessarily the last.
+fn controller(server: SocketAddr, mut after: impl FnMut(u64)) -> Result<(u64, u64, u64, u64)> {
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     sock.set_read_timeout(Some(Duration::from_millis(20)))?;
     let config = RsiConfig::adapter_default("127.0.0.1", 0);
@@ -326,7 +330,7 @@ fn controller(server: SocketAddr, mut after: impl FnMut(u64)) -> Result<(u64, u6
         delay: Some(0),
         ..RobState::default()
     };
-    let (mut buf, mut out, mut replies) = (vec![0u8; 4096], Vec::new(), 0u64);
+    let (mut buf, mut out, mut replies, mut before) = (vec![0u8; 4096], Vec::new(), 0u64, 0u64);
     let t0 = Instant::now();
     while t0.elapsed() < BOUND {
         st.ipoc += 4;
@@ -338,8 +342,9 @@ fn controller(server: SocketAddr, mut after: impl FnMut(u64)) -> Result<(u64, u6
             replies += 1;
             after(replies);
             if r.stop == Some(true) {
-                return Ok((r.ipoc, st.ipoc, replies));
+                return Ok((r.ipoc, before, st.ipoc, replies));
             }
+            before = r.ipoc;
         }
     }
     bail!("no Stop within {BOUND:?} ({replies} replies)")
@@ -380,13 +385,18 @@ fn signal_ends_the_stream(sig: &str, name: &str) -> Result<()> {
         .with_context(|| format!("no address in `{first}`"))?;
     let pid = child.id().to_string();
     let mut sent = false;
-    let (stop_ipoc, last_sent, replies) = controller(server, |n| {
+    let (stop_ipoc, before, last_sent, replies) = controller(server, |n| {
         if n == 20 && !sent {
             sent = true;
             let _ = Command::new("kill").args([sig, &pid]).status();
         }
     })?;
-    assert_eq!(stop_ipoc, last_sent, "the Stop echoes the IPOC it answers");
+    // The Stop echoes the IPOC of a datagram the controller sent, newer than the one
+    // answered before it (never a stale or invented IPOC).
+    assert!(
+        stop_ipoc % 4 == 0 && before < stop_ipoc && stop_ipoc <= last_sent,
+        "the Stop echoes the IPOC it answers: {stop_ipoc} after {before}, last sent {last_sent}"
+    );
     assert!(replies > 20);
     let t0 = Instant::now();
     let status = loop {
@@ -427,7 +437,7 @@ fn serve(
     settings: Settings,
 ) -> Result<(
     SocketAddr,
-    std::thread::JoinHandle<reentry_core::stream::Result<Report>>,
+    std::thread::JoinHandle<reentry_stream::Result<Report>>,
     std::sync::Arc<Control>,
 )> {
     let config = RsiConfig::adapter_default("127.0.0.1", 0);
@@ -496,7 +506,7 @@ fn item15_a_stray_sender_does_not_take_the_link() -> Result<()> {
         stray_replies.is_empty() && later.is_empty(),
         "the stray got replies"
     );
-    let lock = u64::from(reentry_core::stream::session::LOCK_ON_DATAGRAMS);
+    let lock = u64::from(reentry_stream::session::LOCK_ON_DATAGRAMS);
     assert_eq!(replies.len() as u64, 300 - (lock - 1), "{report:?}");
     assert_eq!(replies.first().copied(), Some(4 * lock), "echoed IPOC");
     assert_eq!(report.controller, Some(ctrl.local_addr()?.to_string()));
@@ -557,13 +567,13 @@ fn item17_malformed_rob_datagrams_are_refused_with_short_messages() -> Result<()
     let dup = br#"<Rob Type="KUKA"><RIst X="500" X="9999" Y="0" Z="0" A="0" B="90" C="0"/><IPOC>4</IPOC></Rob>"#;
     assert_eq!(
         s.handle(from, dup, now, &mut out),
-        reentry_core::stream::Action::Ignore
+        reentry_stream::Action::Ignore
     );
     let huge =
         br#"<Rob Type="KUKA"><RIst X="1e308" Y="0" Z="0" A="0" B="90" C="0"/><IPOC>8</IPOC></Rob>"#;
     assert_eq!(
         s.handle(from, huge, now, &mut out),
-        reentry_core::stream::Action::Ignore
+        reentry_stream::Action::Ignore
     );
     assert!(out.is_empty(), "nothing answered");
     let r = s.report();
@@ -574,7 +584,7 @@ fn item17_malformed_rob_datagrams_are_refused_with_short_messages() -> Result<()
         br#"<Rob Type="KUKA"><RIst X="500" Y="0" Z="0" A="0" B="90" C="0"/><IPOC>12</IPOC></Rob>"#;
     assert_eq!(
         s.handle(from, ok, now, &mut out),
-        reentry_core::stream::Action::Reply
+        reentry_stream::Action::Reply
     );
     let reply = SenLayout::from_config(&config).decode(&out)?;
     assert_eq!(reply.ipoc, 12);

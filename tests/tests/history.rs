@@ -10,13 +10,15 @@ use nalgebra::{Isometry3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use reentry_core::workflow::Silent;
-use reentry_core::workflow::run::{Devices, StageOptions, run_calibrate, run_compensate};
 use reentry_fixtures::mock::{MockController, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
 use reentry_history::capture::Context;
 use reentry_history::{AlarmKind, AlarmOptions, DbUrl, Filter, Kind, alarms};
+use reentry_station::workflow::Silent;
+use reentry_station::workflow::run::{
+    Devices, Instruments, StageOptions, run_calibrate, run_compensate,
+};
 
 /// Normal dockings before the outlier (the docking test needs ≥ 6 earlier ones).
 const NORMAL: usize = 8;
@@ -52,7 +54,7 @@ async fn dockings(url: &DbUrl, station: &str) -> Result<i64> {
     let mock =
         MockController::start(&cell, &SimConfig::with_seed(3), MockOptions::default()).await?;
     mock.point_cell(&mut cell);
-    let mut dev = Devices::connect(&cell, true, true).await?;
+    let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     let opts = StageOptions {
         cell_file: file.clone(),
         fresh: true,

@@ -1,19 +1,19 @@
-//! The adapter's EKI link (reentry_core::eki) against the generated KRL EKI server
+//! The adapter's EKI link (reentry_station::eki) against the generated KRL EKI server
 //! program, run by the mock's KRL endpoint (`MockOptions::eki_endpoint = Krl`) behind its
 //! TCP socket: calibration and compensation measure what they measure against the
 //! hand-written Rust server, and a connection dropped with its Ack lost is recovered by
 //! `LAST` without a motion lost or executed twice.
 
 use anyhow::{Context, Result};
-use reentry_core::cell::Cell;
-use reentry_core::workflow::Silent;
-use reentry_core::workflow::journal::{Journal, Record};
-use reentry_core::workflow::run::{
-    Devices, StageOptions, measurements_path, run_calibrate, run_compensate,
-};
 use reentry_fixtures::mock::{EkiEndpoint, EkiStats, MockController, MockHandle, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
+use reentry_station::cell::Cell;
+use reentry_station::workflow::Silent;
+use reentry_station::workflow::journal::{Journal, Record};
+use reentry_station::workflow::run::{
+    Devices, Instruments, StageOptions, measurements_path, run_calibrate, run_compensate,
+};
 use std::path::{Path, PathBuf};
 
 fn cell_for(mock: &MockHandle) -> Result<(Cell, PathBuf)> {
@@ -36,7 +36,7 @@ struct Run {
     calibrate: Vec<Record>,
     scan: Vec<Record>,
     stats: EkiStats,
-    link: reentry_core::eki::LinkStats,
+    link: reentry_station::eki::LinkStats,
     fault: Option<String>,
 }
 
@@ -60,7 +60,7 @@ async fn workflow(endpoint: EkiEndpoint, drop_after: Option<(u32, bool)>) -> Res
     };
     let station = dir.path().join("station.json");
     let reentry = dir.path().join("reentry.json");
-    let mut dev = Devices::connect(&cell, true, true).await?;
+    let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     run_calibrate(&cell, &opts, &station, 2, 5, &mut dev, &Silent).await?;
     mock.reenter(11);
     run_compensate(&cell, &opts, &station, &reentry, false, &mut dev, &Silent).await?;
@@ -150,7 +150,7 @@ async fn a_lost_ack_is_recovered_by_last_from_the_krl_server() -> Result<()> {
 /// TCP as the one before the query. (The KRL server used to keep the query's frames.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn get_pose_with_another_tool_changes_nothing_on_either_endpoint() -> Result<()> {
-    use reentry_core::eki::{Command, EkiLink, LinkOptions};
+    use reentry_station::eki::{Command, EkiLink, LinkOptions};
     for endpoint in [EkiEndpoint::Rust, EkiEndpoint::Krl] {
         let mo = MockOptions {
             eki_endpoint: endpoint,
@@ -172,7 +172,7 @@ async fn get_pose_with_another_tool_changes_nothing_on_either_endpoint() -> Resu
             .await?
             .pos
             .context("no Pos")?;
-        let apart = |a: &reentry_core::frames::Kuka, b: &reentry_core::frames::Kuka| {
+        let apart = |a: &reentry_kinematics::frames::Kuka, b: &reentry_kinematics::frames::Kuka| {
             (a.to_transform().translation.vector - b.to_transform().translation.vector).norm()
         };
         // The tool is 400 mm long: the flange query does report another pose ...

@@ -5,16 +5,16 @@
 //! the fit-only prediction and saying so.
 
 use anyhow::{Context, Result};
-use reentry_core::advisor::MAX_CHANGE_FACTOR;
-use reentry_core::station::{Prediction, ReentryFile, StationFile};
-use reentry_core::workflow::run::{
-    Frames, StageOptions, run_calibrate, run_compensate, run_validate,
-};
-use reentry_core::workflow::{Silent, WorkflowError};
 use reentry_fixtures::demo::{reentry_seed, start_against};
 use reentry_fixtures::mock::MockOptions;
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
+use reentry_station::advisor::MAX_CHANGE_FACTOR;
+use reentry_station::station::{Prediction, ReentryFile, StationFile};
+use reentry_station::workflow::run::{
+    Frames, StageOptions, run_calibrate, run_compensate, run_validate,
+};
+use reentry_station::workflow::{Silent, WorkflowError};
 use std::path::Path;
 
 /// Makes variants of a station.json; returns their paths.
@@ -148,8 +148,8 @@ async fn the_rehearsed_prediction_covers_the_compensated_errors() -> Result<()> 
                 .map_err(|_| anyhow::anyhow!("three extra compensations"))?;
             // An older station.json: the CAD fit with the fit-only figure, and it says so.
             let old = old?;
-            assert_eq!(old.method, reentry_core::cell::CompensationMethod::Cad);
-            assert_eq!(r.method, reentry_core::cell::CompensationMethod::Tracked);
+            assert_eq!(old.method, reentry_station::cell::CompensationMethod::Cad);
+            assert_eq!(r.method, reentry_station::cell::CompensationMethod::Tracked);
             assert_eq!(old.prediction, Prediction::FitOnly);
             assert!(old.rehearsal_change_sigma_mm.is_none());
             assert!(

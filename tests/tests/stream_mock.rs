@@ -11,22 +11,24 @@
 use anyhow::{Context, Result, bail};
 use nalgebra::Point3;
 use protocols::rsi::config::RsiConfig;
-use reentry_core::cell::Cell;
-use reentry_core::frames::{Kuka, Transform};
-use reentry_core::geometry::stats::{chi2_quantile, f_quantile};
-use reentry_core::points::read_holes;
-use reentry_core::robot::RobotModel;
-use reentry_core::stream::correction::korr_for;
-use reentry_core::stream::{
-    Control, EndReason, Mode, Report, Settings, Streamer, Target, bind, run_blocking, run_tokio,
-};
-use reentry_core::workflow::Silent;
-use reentry_core::workflow::run::{Devices, StageOptions, run_calibrate, run_compensate};
 use reentry_fixtures::mock::{
     MockController, MockHandle, MockOptions, RsiLimits, RsiSettings, RsiStatus, RsiStop,
 };
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
+use reentry_kinematics::frames::{Kuka, Transform};
+use reentry_kinematics::robot::RobotModel;
+use reentry_metrology::geometry::stats::{chi2_quantile, f_quantile};
+use reentry_metrology::points::read_holes;
+use reentry_station::cell::Cell;
+use reentry_station::workflow::Silent;
+use reentry_station::workflow::run::{
+    Devices, Instruments, StageOptions, run_calibrate, run_compensate,
+};
+use reentry_stream::correction::korr_for;
+use reentry_stream::{
+    Control, EndReason, Mode, Report, Settings, Streamer, Target, bind, run_blocking, run_tokio,
+};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -80,7 +82,7 @@ fn serve_thread(
     control: &Arc<Control>,
 ) -> Result<(
     SocketAddr,
-    std::thread::JoinHandle<reentry_core::stream::Result<Report>>,
+    std::thread::JoinHandle<reentry_stream::Result<Report>>,
 )> {
     let sock = bind("127.0.0.1:0")?;
     let addr = sock.local_addr()?;
@@ -92,7 +94,7 @@ fn serve_thread(
     ))
 }
 
-async fn join(h: std::thread::JoinHandle<reentry_core::stream::Result<Report>>) -> Result<Report> {
+async fn join(h: std::thread::JoinHandle<reentry_stream::Result<Report>>) -> Result<Report> {
     let r = timeout(BOUND, tokio::task::spawn_blocking(move || h.join()))
         .await
         .context("the stream did not end")??
@@ -132,11 +134,11 @@ async fn drilling_path_with_rsi_lands_on_the_true_holes() -> Result<()> {
     };
     let station = dir.path().join("station.json");
     let reentry = dir.path().join("reentry.json");
-    let mut dev = Devices::connect(&cell, true, true).await?;
+    let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     run_calibrate(&cell, &o, &station, 0, 1, &mut dev, &Silent).await?;
     mock.reenter(23);
     let comp = run_compensate(&cell, &o, &station, &reentry, false, &mut dev, &Silent).await?;
-    let b_t_p = reentry_core::station::StationFile::load(&station)?.product_in_base(&station)?;
+    let b_t_p = reentry_station::station::StationFile::load(&station)?.product_in_base(&station)?;
     let delta = comp.correction;
 
     // The path: a few work holes across the panel, each visited at its nominal pose
@@ -145,11 +147,11 @@ async fn drilling_path_with_rsi_lands_on_the_true_holes() -> Result<()> {
     let path: Vec<_> = holes.iter().step_by(holes.len() / 5).take(5).collect();
     let robot = RobotModel::kr500_r2830();
     let tool = cell.tool.to_transform();
-    let roll = reentry_core::workflow::targets::roll_reference(&cell)?;
+    let roll = reentry_station::workflow::targets::roll_reference(&cell)?;
     let mut q = cell.calibration.home;
     let mut joints = Vec::new();
     for h in &path {
-        let x = b_t_p * reentry_core::workflow::targets::hole_pose(h, &roll)?;
+        let x = b_t_p * reentry_station::workflow::targets::hole_pose(h, &roll)?;
         q = robot
             .ik_nearest(&(x * tool.inverse()), &q)
             .with_context(|| format!("hole {}", h.name))?
@@ -262,7 +264,7 @@ async fn with_five_percent_loss_no_correction_passes_the_limits() -> Result<()> 
     .await?;
     let (cell, _) = cell_for(&mock)?;
     mock.reenter(4);
-    let mut dev = Devices::connect(&cell, false, false).await?;
+    let mut dev = Devices::connect(&cell, Instruments::NONE).await?;
     let config = RsiConfig::adapter_default("127.0.0.1", 0);
     let control = Control::new();
     let (addr, server) = serve_thread(streamer(&cell, &config, mock.correction())?, &control)?;

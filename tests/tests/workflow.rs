@@ -4,20 +4,20 @@
 
 use anyhow::{Context, Result};
 use nalgebra::{Matrix6, Vector3, Vector6};
-use reentry_core::cell::{Cell, CompensationMethod};
-use reentry_core::frames::Kuka;
-use reentry_core::geometry::stats::f_quantile;
-use reentry_core::measure::MeasureError;
-use reentry_core::workflow::journal::Journal;
-use reentry_core::workflow::run::{
-    Devices, Frames, StageOptions, TOOL_TOLERANCE_MM, ToolAction, journal_path, measurements_path,
-    run_calibrate, run_compensate, run_validate,
-};
-use reentry_core::workflow::{Progress, Silent, WorkflowError};
 use reentry_fixtures::demo::{Sequence, station_sequence};
 use reentry_fixtures::mock::{EkiEndpoint, Faults, MockController, MockHandle, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::SimConfig;
+use reentry_kinematics::frames::Kuka;
+use reentry_metrology::geometry::stats::f_quantile;
+use reentry_station::cell::{Cell, CompensationMethod};
+use reentry_station::measure::MeasureError;
+use reentry_station::workflow::journal::Journal;
+use reentry_station::workflow::run::{
+    Devices, Frames, Instruments, StageOptions, TOOL_TOLERANCE_MM, ToolAction, journal_path,
+    measurements_path, run_calibrate, run_compensate, run_validate,
+};
+use reentry_station::workflow::{Progress, Silent, WorkflowError};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -111,7 +111,7 @@ async fn whole_workflow_recovers_the_correction_within_its_uncertainty() -> Resu
     // The re-entry was real and the compensation removed it.
     assert!(before.error_mm.mean > 1.0, "{:?}", before.error_mm);
     assert!(after.error_mm.max < 0.2, "{:?}", after.error_mm);
-    let file = reentry_core::station::ReentryFile::load(&reentry)?;
+    let file = reentry_station::station::ReentryFile::load(&reentry)?;
     assert_eq!(file.validation.map(|v| v.errors_mm), Some(after.errors_mm));
     assert!(file.removed.is_empty(), "{:?}", file.removed);
     // The controller had the cell's tool: checked, never written.
@@ -130,7 +130,7 @@ async fn whole_workflow_recovers_the_correction_within_its_uncertainty() -> Resu
 /// (the seeds do exercise the two wrist branches).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_validation_pose_and_scan_is_in_the_home_configuration() -> Result<()> {
-    use reentry_core::workflow::Arm;
+    use reentry_station::workflow::Arm;
     let dir = tempfile::tempdir()?;
     let mock = MockController::start(
         &panel::builtin_cell()?,
@@ -143,7 +143,7 @@ async fn every_validation_pose_and_scan_is_in_the_home_configuration() -> Result
     let home = arm.status();
     let station = dir.path().join("station.json");
     let o = opts(&file, false);
-    let mut dev = Devices::connect(&cell, true, true).await?;
+    let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     let s = run_calibrate(&cell, &o, &station, 50, 101, &mut dev, &Silent).await?;
     assert_eq!(s.validation.context("validation")?.arm_status, Some(home));
     for seed in 102..=110 {
@@ -208,8 +208,8 @@ async fn every_validation_pose_and_scan_is_in_the_home_configuration() -> Result
     Ok(())
 }
 
-fn s_product_in_base(station: &Path) -> Result<reentry_core::frames::Transform> {
-    let s = reentry_core::station::StationFile::load(station)?;
+fn s_product_in_base(station: &Path) -> Result<reentry_kinematics::frames::Transform> {
+    let s = reentry_station::station::StationFile::load(station)?;
     Ok(s.product_in_base(station)?)
 }
 
@@ -219,9 +219,9 @@ fn s_product_in_base(station: &Path) -> Result<reentry_core::frames::Transform> 
 async fn calibrate_with_drop(
     drop_after: Option<(u32, bool)>,
 ) -> Result<(
-    Vec<reentry_core::workflow::journal::Record>,
+    Vec<reentry_station::workflow::journal::Record>,
     reentry_fixtures::mock::EkiStats,
-    reentry_core::eki::LinkStats,
+    reentry_station::eki::LinkStats,
 )> {
     let dir = tempfile::tempdir()?;
     let mo = MockOptions {
@@ -236,7 +236,7 @@ async fn calibrate_with_drop(
         mock.faults().drop_eki_after(after, lose_ack);
     }
     let station = dir.path().join("station.json");
-    let mut dev = Devices::connect(&cell, true, false).await?;
+    let mut dev = Devices::connect(&cell, Instruments::TRACKER).await?;
     run_calibrate(
         &cell,
         &opts(&file, false),
@@ -330,7 +330,7 @@ async fn a_beam_break_is_retried_then_reported_and_the_run_resumes() -> Result<(
     assert_eq!(cell.tracker.retries, 3);
     // Tracker only (no scanner, no rehearsal): the CAD method.
     cell.compensation.method = CompensationMethod::Cad;
-    let mut dev = Devices::connect(&cell, true, false).await?;
+    let mut dev = Devices::connect(&cell, Instruments::TRACKER).await?;
 
     // Two breaks: the third attempt succeeds and the journal records the failures.
     let station = dir.path().join("station.json");
@@ -438,7 +438,7 @@ async fn an_implausible_correction_is_refused_unless_forced() -> Result<()> {
     let (mut cell, file) = cell_for(&mock)?;
     let station = dir.path().join("station.json");
     let reentry = dir.path().join("reentry.json");
-    let mut dev = Devices::connect(&cell, true, true).await?;
+    let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     run_calibrate(
         &cell,
         &opts(&file, false),
@@ -508,7 +508,7 @@ async fn an_implausible_correction_is_refused_unless_forced() -> Result<()> {
         "home, and home again at the end"
     );
     assert!(c.file.forced);
-    assert!(reentry_core::station::ReentryFile::load(&reentry)?.forced);
+    assert!(reentry_station::station::ReentryFile::load(&reentry)?.forced);
     drop(dev);
     mock.shutdown().await;
     Ok(())
@@ -543,7 +543,7 @@ async fn tool_check(endpoint: EkiEndpoint) -> Result<()> {
     // Tracker only (no scanner, no rehearsal): the CAD method.
     cell.compensation.method = CompensationMethod::Cad;
     let station = dir.path().join("station.json");
-    let mut dev = Devices::connect(&cell, true, false).await?;
+    let mut dev = Devices::connect(&cell, Instruments::TRACKER).await?;
     // (The KRL server's own start-up motion, `PTP $AXIS_ACT`, is over once the link's
     // first LAST has been answered.)
     let m0 = mock.eki_stats().motions;
@@ -605,7 +605,7 @@ async fn tool_check(endpoint: EkiEndpoint) -> Result<()> {
     }
     // The next stage checks again, finds the cell's tool and writes nothing; the run's
     // report keeps the write.
-    let arm = reentry_core::workflow::Arm::of_cell(&cell)?;
+    let arm = reentry_station::workflow::Arm::of_cell(&cell)?;
     let again = dev.ensure_tool(&cell, &arm).await?;
     assert_eq!(again.action, ToolAction::Verified, "{again:?}");
     assert!(again.difference_mm < 1e-3, "{again:?}");
@@ -646,8 +646,8 @@ async fn the_krl_server_reports_and_takes_the_tool() -> Result<()> {
 /// written (with `controller.set_tool`) and verified. Read back against the nominal model
 /// of the reported axes instead, the flange alone would be off by the models' difference.
 async fn tool_check_other_model(endpoint: EkiEndpoint) -> Result<()> {
-    use reentry_core::robot::{Geometry, RobotModel};
-    use reentry_core::workflow::Arm;
+    use reentry_kinematics::robot::{Geometry, RobotModel};
+    use reentry_station::workflow::Arm;
     let builtin = panel::builtin_cell()?;
     let model = RobotModel {
         geometry: Geometry {
@@ -673,7 +673,7 @@ async fn tool_check_other_model(endpoint: EkiEndpoint) -> Result<()> {
         .vector
         .norm();
     assert!(models_apart > 0.5, "{models_apart} mm");
-    let mut dev = Devices::connect(&cell, false, false).await?;
+    let mut dev = Devices::connect(&cell, Instruments::NONE).await?;
     let e = dev
         .ensure_tool(&cell, &arm)
         .await
@@ -761,7 +761,8 @@ fn frame_error_at_work_holes(
     station: &Path,
 ) -> Result<(f64, f64)> {
     let cell = panel::builtin_cell()?;
-    let holes = reentry_core::points::read_holes(&cell.resolve(&cell.compensation.work_holes))?;
+    let holes =
+        reentry_metrology::points::read_holes(&cell.resolve(&cell.compensation.work_holes))?;
     let frame = run.compensation.correction * s_product_in_base(station)?;
     let e: Vec<f64> = holes
         .iter()
@@ -791,7 +792,7 @@ async fn tracked_is_the_default_and_beats_the_cad_fit() -> Result<()> {
     let (cad, station_c) = sequence_with(CompensationMethod::Cad, dir.path()).await?;
 
     // station.json records the method and what it needs; reentry.json the method used.
-    let st = reentry_core::station::StationFile::load(&station_t)?;
+    let st = reentry_station::station::StationFile::load(&station_t)?;
     assert_eq!(st.method, CompensationMethod::Tracked);
     let t = st.tracked.as_ref().context("no tracked section")?;
     let names: Vec<&str> = t.holes.iter().map(|h| h.name.as_str()).collect();
@@ -799,7 +800,7 @@ async fn tracked_is_the_default_and_beats_the_cad_fit() -> Result<()> {
     assert!(
         t.holes
             .iter()
-            .all(|h| h.source == reentry_core::station::HoleSource::HoleAdapter)
+            .all(|h| h.source == reentry_station::station::HoleSource::HoleAdapter)
     );
     assert_eq!(t.hand_eye.scans, 6);
     assert_eq!(
@@ -807,7 +808,7 @@ async fn tracked_is_the_default_and_beats_the_cad_fit() -> Result<()> {
         CompensationMethod::Tracked
     );
     assert_eq!(
-        reentry_core::station::StationFile::load(&station_c)?.method,
+        reentry_station::station::StationFile::load(&station_c)?.method,
         CompensationMethod::Cad
     );
     assert_eq!(cad.compensation.file.method, CompensationMethod::Cad);
@@ -875,7 +876,7 @@ async fn tracked_is_the_default_and_beats_the_cad_fit() -> Result<()> {
     // The third method runs over the workflow too: the rehearsal readings to the readings
     // now; it removes the re-entry (the uncompensated error is mm).
     let (diff, station_d) = sequence_with(CompensationMethod::Differential, dir.path()).await?;
-    let sd = reentry_core::station::StationFile::load(&station_d)?;
+    let sd = reentry_station::station::StationFile::load(&station_d)?;
     assert_eq!(sd.method, CompensationMethod::Differential);
     assert!(sd.tracked.is_none());
     assert_eq!(
@@ -907,7 +908,7 @@ async fn an_interrupted_tracked_calibration_resumes() -> Result<()> {
     .await?;
     let (cell, file) = cell_for(&mock)?;
     assert_eq!(cell.compensation.method, CompensationMethod::Tracked);
-    let mut dev = Devices::connect(&cell, true, true).await?;
+    let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     let station = dir.path().join("station.json");
     let progress = BreakAfter {
         faults: mock.faults(),
@@ -949,8 +950,8 @@ async fn an_interrupted_tracked_calibration_resumes() -> Result<()> {
     )
     .await?;
     // Resumed: no sweep stop, validation pose or first three scan poses visited again —
-    // only home before and after each of the three stages (sweeps, validation,
-    // rehearsal) and R4–R6.
+    // only home before and after each of the four plans that move (the A1 sweep, the A2
+    // sweep, the validation, the rehearsal) and R4–R6.
     let steps = progress.steps.into_inner().unwrap_or_default();
     let fresh: Vec<&str> = steps
         .iter()
@@ -962,7 +963,7 @@ async fn an_interrupted_tracked_calibration_resumes() -> Result<()> {
         ["R4", "R5", "R6", "R1", "R2", "R3", "R4", "R5", "R6"],
         "the rehearsal from R4, then every hole adapter"
     );
-    assert_eq!(mock.eki_stats().motions - m0, 2 * 3 + 3, "{steps:?}");
+    assert_eq!(mock.eki_stats().motions - m0, 2 * 4 + 3, "{steps:?}");
     assert_eq!(s.method, CompensationMethod::Tracked);
     let t = s.tracked.context("tracked")?;
     assert_eq!((t.holes.len(), t.hand_eye.scans), (6, 6));

@@ -12,9 +12,9 @@
 //! result files stay written, whole (each is written atomically): see docs/history.md.
 
 use anyhow::Context as _;
-use reentry_core::cell::Cell;
 use reentry_history::capture::Context;
 use reentry_history::{DbUrl, Record, Registry};
+use reentry_station::cell::Cell;
 use std::path::{Path, PathBuf};
 
 /// The history flags of a recording command.

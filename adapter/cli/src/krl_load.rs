@@ -3,7 +3,7 @@
 //! strictly: a system name it does not model is an error, and a warning refuses the set.
 //! Non-KRL files (XML, the RSI context) are not KRL's to check.
 
-use reentry_core::krl::KrlFile;
+use krl::render::KrlFile;
 
 /// Whether `name` is a KRL module file (`.src`, `.dat`, `.sub`).
 fn is_krl(name: &str) -> bool {
@@ -65,7 +65,7 @@ mod tests {
 
     fn golden(dir: &str) -> Vec<KrlFile> {
         let d = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../core/tests/golden")
+            .join("../krl/tests/golden")
             .join(dir);
         let mut v: Vec<KrlFile> = std::fs::read_dir(&d)
             .into_iter()

@@ -233,8 +233,8 @@ fn a_full_database_fails_clearly_and_keeps_the_result_files_whole() -> R {
             && err.lines().count() == 1,
         "{err}"
     );
-    reentry_core::station::StationFile::load(&out.join("station.json"))?;
-    reentry_core::station::ReentryFile::load(&out.join("reentry.json"))?;
+    reentry_station::station::StationFile::load(&out.join("station.json"))?;
+    reentry_station::station::ReentryFile::load(&out.join("reentry.json"))?;
     assert!(out.join("krl/drill.src").is_file());
     let stored = reentry_history::open(&reentry_history::DbUrl::sqlite(&path))?
         .records(&reentry_history::Filter::default())?;

@@ -1,8 +1,8 @@
 //! `reentry krl` and `reentry controller-files` end to end: files from station.json /
 //! reentry.json, the corrected frame in the output, refusals with exit code 1.
 
-use reentry_core::frames::{FrameJson, Kuka, Transform};
-use reentry_core::station::{CircleSummary, Provenance, ReentryFile, StationFile};
+use reentry_kinematics::frames::{FrameJson, Kuka, Transform};
+use reentry_station::station::{CircleSummary, Provenance, ReentryFile, StationFile};
 use std::path::Path;
 use std::process::Command;
 
@@ -21,7 +21,7 @@ fn circle() -> CircleSummary {
 fn provenance() -> Provenance {
     Provenance {
         tool_version: "test".into(),
-        created_utc: reentry_core::station::utc_now_rfc3339(),
+        created_utc: reentry_station::station::utc_now_rfc3339(),
         inputs: Vec::new(),
     }
 }
@@ -39,7 +39,7 @@ fn station(bp: &Transform) -> StationFile {
         covariance: [[0.0; 6]; 6],
         validation: None,
         rehearsal: None,
-        method: reentry_core::cell::CompensationMethod::Cad,
+        method: reentry_station::cell::CompensationMethod::Cad,
         tracked: None,
         provenance: provenance(),
     }
@@ -48,7 +48,7 @@ fn station(bp: &Transform) -> StationFile {
 fn reentry(dt: &Transform, pib: &Transform) -> ReentryFile {
     ReentryFile {
         cell: "t".into(),
-        method: reentry_core::cell::CompensationMethod::Cad,
+        method: reentry_station::cell::CompensationMethod::Cad,
         correction: FrameJson::from_transform(dt),
         product_in_base: FrameJson::from_transform(pib),
         covariance: [[0.0; 6]; 6],

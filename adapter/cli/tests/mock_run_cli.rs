@@ -2,10 +2,10 @@
 //! product frame of the simulated cell (no re-entry) drills every work hole where the
 //! true arm puts it; with `--reenter` the same program misses by the platform's move.
 
-use reentry_core::cell::Cell;
-use reentry_core::krl::{Mode, render_drilling, write_files};
-use reentry_core::points::read_holes;
+use krl::render::{Mode, render_drilling, write_files};
 use reentry_fixtures::truth::{SimConfig, Truth};
+use reentry_metrology::points::read_holes;
+use reentry_station::cell::Cell;
 use std::path::Path;
 use std::process::Command;
 

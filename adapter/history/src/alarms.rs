@@ -26,7 +26,7 @@
 //!   latest programs when a newer re-entry has replaced their correction since.
 
 use crate::{Kind, Record};
-use reentry_core::geometry::stats::f_quantile;
+use reentry_metrology::geometry::stats::f_quantile;
 use serde::Serialize;
 use std::collections::BTreeMap;
 

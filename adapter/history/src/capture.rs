@@ -3,9 +3,9 @@
 //! cell file and its SHA-256, host, tool version, time).
 
 use crate::{Digest, Figures, HistoryError, HoleResidual, Kind, Record, Result};
-use reentry_core::cell::Cell;
-use reentry_core::frames::Kuka;
-use reentry_core::station::{
+use reentry_kinematics::frames::Kuka;
+use reentry_station::cell::Cell;
+use reentry_station::station::{
     Provenance, ReentryFile, Residual, StationFile, Validation, sha256_hex, utc_now_rfc3339,
 };
 use std::path::Path;

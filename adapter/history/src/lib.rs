@@ -98,7 +98,7 @@ pub enum HistoryError {
     },
     /// A workflow file (station.json, reentry.json…) could not be read.
     #[error(transparent)]
-    Core(#[from] reentry_core::Error),
+    Core(#[from] reentry_metrology::Error),
     /// A record is not one the database may hold (a non-finite figure, bad time…).
     #[error("history record: {0}")]
     Invalid(String),
@@ -250,7 +250,7 @@ pub struct Record {
 impl Record {
     /// Unix seconds of `time_utc`.
     pub fn unix_s(&self) -> Result<i64> {
-        reentry_core::station::parse_rfc3339(&self.time_utc)
+        reentry_station::station::parse_rfc3339(&self.time_utc)
             .and_then(|s| i64::try_from(s).ok())
             .ok_or_else(|| {
                 HistoryError::Invalid(format!("time_utc {:?} is not RFC 3339 UTC", self.time_utc))

@@ -102,7 +102,7 @@ fn migrate(client: &mut Client, db: &str) -> Result<()> {
                 &[
                     &m.version,
                     &m.name,
-                    &reentry_core::station::utc_now_rfc3339(),
+                    &reentry_station::station::utc_now_rfc3339(),
                 ],
             )
             .map_err(|e| err(db, e))?;

@@ -3,7 +3,7 @@
 //! and an SVG of ΔT over time per station.
 
 use crate::{Alarm, Kind, Record};
-use reentry_core::plot::{PALETTE, Plot, Series};
+use reentry_station::plot::{PALETTE, Plot, Series};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

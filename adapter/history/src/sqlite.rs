@@ -88,7 +88,11 @@ impl SqliteRegistry {
             tx.execute_batch(m.sqlite).map_err(|e| err(&db, e))?;
             tx.execute(
                 "INSERT INTO schema_migrations (version, name, applied_utc) VALUES (?1, ?2, ?3)",
-                params![m.version, m.name, reentry_core::station::utc_now_rfc3339()],
+                params![
+                    m.version,
+                    m.name,
+                    reentry_station::station::utc_now_rfc3339()
+                ],
             )
             .map_err(|e| err(&db, e))?;
         }

@@ -1,8 +1,8 @@
 //! Error types shared across the core, split by cause: bad input (a file or a field),
 //! bad configuration, a misbehaving peer, and I/O. Modules with richer failure modes
 //! (geometry refusals, the EKI link) have their own enums that convert into [`Error`].
-//! Defined here, the lowest crate that reads files; `reentry-core` re-exports it as its
-//! own (`reentry_core::Error`).
+//! Defined here, the lowest crate that reads files; `reentry-station` re-exports it as its
+//! own (`reentry_metrology::Error`).
 
 use std::fmt;
 use std::path::PathBuf;

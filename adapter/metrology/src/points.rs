@@ -381,6 +381,19 @@ pub fn format_holes(holes: &[Hole]) -> String {
     s
 }
 
+/// A name made printable ASCII for comments and messages (other characters become `?`).
+pub fn printable(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_graphic() || c == ' ' {
+                c
+            } else {
+                '?'
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,7 +2,7 @@
 //! errors name the file (and the line of invalid UTF-8), it stops at a size cap, refuses a
 //! NUL byte (a binary file or a device such as `/dev/zero`) and drops a UTF-8 byte-order
 //! mark. Parsing is the job of the module that owns the format; writing files is not done
-//! here (`reentry_core::fsutil` has the atomic writes and re-exports these functions).
+//! here (`reentry_station::fsutil` has the atomic writes and re-exports these functions).
 
 use crate::error::{Error, Location, Result};
 use std::io::Read;

@@ -15,7 +15,7 @@ fn main() -> anyhow::Result<()> {
         correction: args.get(1).cloned(),
         uncompensated: args.get(2).cloned(),
         cell: args.get(3).cloned(),
-        generated_utc: reentry_core::station::utc_now_rfc3339(),
+        generated_utc: reentry_station::station::utc_now_rfc3339(),
         commands: vec![],
         trend: None,
     };

@@ -4,7 +4,7 @@
 
 use crate::svg::{self, COMPENSATED, INITIAL, Line, Series, UNCOMPENSATED, esc};
 use crate::{ReportInput, Trend, paper};
-use reentry_core::station::{Prediction, Validation};
+use reentry_station::station::{Prediction, Validation};
 use std::fmt::Write as _;
 
 /// The Content-Security-Policy of the page: nothing may load, only inline style.

@@ -16,8 +16,8 @@ pub mod load;
 pub mod predict;
 mod svg;
 
-use reentry_core::frames::Kuka;
-use reentry_core::station::{Prediction, Residual, Validation};
+use reentry_kinematics::frames::Kuka;
+use reentry_station::station::{Prediction, Residual, Validation};
 use serde::{Deserialize, Serialize};
 
 pub use html::{CSP, render};
@@ -30,7 +30,7 @@ pub const CSP_META: &str = "<meta http-equiv=\"Content-Security-Policy\" content
 pub enum ReportError {
     /// A file was refused or could not be read (its path is in the message).
     #[error(transparent)]
-    Core(#[from] reentry_core::Error),
+    Core(#[from] reentry_metrology::Error),
     /// The files do not fit together (e.g. a correction of another cell).
     #[error("{path}: {reason}")]
     Mismatch {

@@ -5,12 +5,12 @@
 use crate::predict::{self, PredictionInput};
 use crate::{FileRecord, MapHole, Panel, Reentry, ReportError, ReportInput, Trend};
 use nalgebra::Matrix6;
-use reentry_core::advisor::MAX_CHANGE_FACTOR;
-use reentry_core::cell::Cell;
-use reentry_core::error::Location;
-use reentry_core::fsutil::read_text;
-use reentry_core::points::{Hole, read_holes};
-use reentry_core::station::{Provenance, ReentryFile, StationFile, Validation, sha256_hex};
+use reentry_metrology::error::Location;
+use reentry_metrology::points::{Hole, read_holes};
+use reentry_station::advisor::MAX_CHANGE_FACTOR;
+use reentry_station::cell::Cell;
+use reentry_station::fsutil::read_text;
+use reentry_station::station::{Provenance, ReentryFile, StationFile, Validation, sha256_hex};
 use std::path::{Path, PathBuf};
 
 /// Where the report's data comes from.
@@ -42,7 +42,7 @@ fn mismatch(path: &Path, reason: impl Into<String>) -> ReportError {
 
 fn sha_of(path: &Path) -> Result<String, ReportError> {
     let bytes = std::fs::read(path)
-        .map_err(|e| reentry_core::Error::io(format!("reading {}", path.display()), e))?;
+        .map_err(|e| reentry_metrology::Error::io(format!("reading {}", path.display()), e))?;
     Ok(sha256_hex(&bytes))
 }
 
@@ -70,7 +70,7 @@ fn cell_path(src: &Sources, station: &StationFile) -> Result<PathBuf, ReportErro
 fn load_validation(path: &Path) -> Result<Validation, ReportError> {
     let text = read_text(path)?;
     let v: Validation = serde_json::from_str(&text).map_err(|e| {
-        reentry_core::Error::input(Location::file(path).at_line(e.line()), e.to_string())
+        reentry_metrology::Error::input(Location::file(path).at_line(e.line()), e.to_string())
     })?;
     if v.errors_mm.is_empty() || v.errors_mm.iter().any(|e| !(e.is_finite() && *e >= 0.0)) {
         return Err(mismatch(
@@ -234,7 +234,7 @@ fn reentry_part(
         removed: &r.removed,
         // As the compensation: the product best-fit's error only for the methods that do
         // not absorb it.
-        unseen: reentry_core::advisor::UnseenBudget::of_cell(
+        unseen: reentry_station::advisor::UnseenBudget::of_cell(
             cell,
             product_fit(station, station_path)?,
         ),
@@ -303,8 +303,8 @@ fn record_files(
 fn product_fit(
     station: &StationFile,
     station_path: &Path,
-) -> Result<Option<(Matrix6<f64>, reentry_core::frames::Transform)>, ReportError> {
-    use reentry_core::cell::CompensationMethod;
+) -> Result<Option<(Matrix6<f64>, reentry_kinematics::frames::Transform)>, ReportError> {
+    use reentry_station::cell::CompensationMethod;
     Ok(match station.method {
         CompensationMethod::Tracked | CompensationMethod::Differential => Some((
             Matrix6::from_fn(|i, j| station.covariance[i][j]),

@@ -2,7 +2,7 @@
 //! the library's own functions: the predicted 95 % error at every work hole (reentry.json
 //! keeps only the largest) and the standard deviations of ΔT's X Y Z A B C.
 //!
-//! The prediction is the compensation's ([`reentry_core::workflow::compensate`]): the
+//! The prediction is the compensation's ([`reentry_station::workflow::compensate`]): the
 //! target registration error of ΔT at hole x = B_T_P·P, from reentry.json's 6×6 covariance
 //! (rotation rad, then translation mm): cov(x) = J·C·Jᵀ, J = [−[ΔR·x]×, I] — the same matrix
 //! as `RigidFit::position_covariance`. Fit only: its [`radius_95`]. With the rehearsal:
@@ -15,12 +15,12 @@
 //! ([`rehearsal_in_method_form`]), as the compensation fitted them.
 
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Point3, Rotation3, Vector3};
-use reentry_core::advisor::{RehearsalModel, UnseenBudget};
-use reentry_core::frames::{Transform, abc_from_rotation};
-use reentry_core::geometry::fit::{FitOptions, radius_95, rigid_fit};
-use reentry_core::points::Hole;
-use reentry_core::station::{Prediction, StationFile};
-use reentry_core::workflow::rehearsal_in_method_form;
+use reentry_kinematics::frames::{Transform, abc_from_rotation};
+use reentry_metrology::geometry::fit::{FitOptions, radius_95, rigid_fit};
+use reentry_metrology::points::Hole;
+use reentry_station::advisor::{RehearsalModel, UnseenBudget};
+use reentry_station::station::{Prediction, StationFile};
+use reentry_station::workflow::rehearsal_in_method_form;
 
 /// What the per-hole prediction needs from station.json and reentry.json.
 #[derive(Debug, Clone)]
@@ -117,7 +117,7 @@ pub fn per_hole(input: &PredictionInput<'_>, work: &[Hole]) -> Option<Vec<f64>> 
                     Some((q, c)) => {
                         let added =
                             cov * scale + input.unseen.covariance(&input.product_in_base, &x, &c);
-                        (q * q + reentry_core::advisor::radius_95(&added).powi(2)).sqrt()
+                        (q * q + reentry_station::advisor::radius_95(&added).powi(2)).sqrt()
                     }
                 }
             })
@@ -158,8 +158,8 @@ pub fn kuka_sd(correction: &Transform, cov: &Matrix6<f64>) -> [f64; 6] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use reentry_core::frames::Kuka;
-    use reentry_core::geometry::fit::rigid_fit;
+    use reentry_kinematics::frames::Kuka;
+    use reentry_metrology::geometry::fit::rigid_fit;
 
     /// The covariance of the image of a point from the stored 6×6 is the fit's own TRE.
     #[test]

@@ -7,7 +7,7 @@
 
 use crate::{MapHole, Panel, Trend};
 use nalgebra::Vector3;
-use reentry_core::advisor::principal_axes;
+use reentry_station::advisor::principal_axes;
 use std::fmt::Write as _;
 
 /// Viridis at nine stops (dark purple → yellow).

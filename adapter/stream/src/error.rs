@@ -1,5 +1,5 @@
 //! The stream's error: settings it refuses and operating-system I/O on its socket. Its
-//! messages read as `reentry_core::Error`'s `Config` and `Io` do.
+//! messages read as `reentry_metrology::Error`'s `Config` and `Io` do.
 
 /// Why a stream could not be set up or served.
 #[derive(Debug, thiserror::Error)]

@@ -20,7 +20,7 @@
 //! correction (its own POSCORR limits, soft limit switches) is not modelled here.
 //!
 //! What this crate does not do: it does not read the cell file or reentry.json (the caller
-//! passes [`Settings`] and a [`Target`]; `reentry-core` builds both), it parses and writes
+//! passes [`Settings`] and a [`Target`]; `reentry-station` builds both), it parses and writes
 //! no datagram itself (the wire formats are `protocols`'), and it runs no real-time
 //! scheduling class.
 #![forbid(unsafe_code)]

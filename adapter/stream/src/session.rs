@@ -132,7 +132,7 @@ impl Target {
     }
 }
 
-/// Settings of a stream: all the stream takes from the cell file (`reentry-core` builds
+/// Settings of a stream: all the stream takes from the cell file (`reentry-station` builds
 /// them from one, `Settings::try_from(&cell)`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Settings {

@@ -10,7 +10,7 @@
 //!   ([`config::EkiConfig::reentry`]), and the check that a config declares every tag the
 //!   encoders can emit ([`config::EkiConfig::check`]).
 //!
-//! Nothing here opens a socket; the link (tokio) lives in `reentry-core`.
+//! Nothing here opens a socket; the link (tokio) lives in `reentry-station`.
 
 pub mod config;
 pub mod deframe;

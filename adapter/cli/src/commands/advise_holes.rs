@@ -1,7 +1,7 @@
 //! `reentry advise-holes --cell FILE --candidates holes.csv -k 6 [--sigma-mm X]
 //! [--trials N] [--seed S] [--out DIR] [--json]`: choose k reference holes among the
 //! candidates that minimise the predicted worst-case error over the cell's work holes
-//! (`reentry_core::advisor`: TRE formula, greedy + exchange or exhaustive), print the
+//! (`reentry_station::advisor`: TRE formula, greedy + exchange or exhaustive), print the
 //! predicted error map (text, and `advise_map.svg` in DIR), and check the choice by
 //! simulation against a paper-like layout and random choices.
 //!
@@ -23,15 +23,15 @@ use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand::seq::index::sample;
 use rand_chacha::ChaCha8Rng;
-use reentry_core::advisor::{self, ErrorModel};
-use reentry_core::cell::Cell;
-use reentry_core::fsutil::write_atomic;
-use reentry_core::geometry::fit::{FitOptions, rigid_fit};
-use reentry_core::points::{Hole, read_holes, read_points};
-use reentry_core::workflow::Arm;
-use reentry_core::workflow::targets::{reach, scan_pose};
 use reentry_fixtures::study::{self, Setup, Station};
 use reentry_fixtures::truth::{SimConfig, Truth};
+use reentry_metrology::geometry::fit::{FitOptions, rigid_fit};
+use reentry_metrology::points::{Hole, read_holes, read_points};
+use reentry_station::advisor::{self, ErrorModel};
+use reentry_station::cell::Cell;
+use reentry_station::fsutil::write_atomic;
+use reentry_station::workflow::Arm;
+use reentry_station::workflow::targets::{reach, scan_pose};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -227,6 +227,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         arm,
         feature_names: features.points.iter().map(|p| p.name.clone()).collect(),
         features: features.coords(),
+        feature_points: features,
         reference_holes: Vec::new(),
         reference_count: 0,
         work_holes: work_holes.clone(),

@@ -3,17 +3,17 @@
 //! a points file with the commanded joint `angle` (degrees) of every point (paper §1.1;
 //! docs/contracts.md, CLI). Prints the same fields as `fit` (residuals are the sweep points'
 //! distances from their circles) plus both circles. Refusals (exit 1): a sweep point
-//! without an angle, and [`reentry_core::geometry::FitError`]'s (too few points, collinear
+//! without an angle, and [`reentry_metrology::geometry::FitError`]'s (too few points, collinear
 //! sweeps, arcs too short, angles that do not match the measured rotation, axes not
 //! perpendicular).
 
 use super::circle::{circle_json, print_circle};
 use super::fit::{matrix6_rows, num, print_fit};
 use anyhow::{Context, bail};
-use reentry_core::frames::{FrameJson, Kuka};
-use reentry_core::geometry::base::{BaseOptions, base_frame_with};
-use reentry_core::geometry::circle::CircleOptions;
-use reentry_core::points::{PointSet, read_points};
+use reentry_kinematics::frames::{FrameJson, Kuka};
+use reentry_metrology::geometry::base::{BaseOptions, base_frame_with};
+use reentry_metrology::geometry::circle::CircleOptions;
+use reentry_metrology::points::{PointSet, read_points};
 use serde_json::{Value, json};
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -167,10 +167,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 mod tests {
     use super::*;
     use nalgebra::Point3;
-    use reentry_core::robot::{HOME, RobotModel};
+    use reentry_kinematics::robot::{HOME, RobotModel};
 
     /// Sweep files of the nominal robot seen by a tracker at M_T_B = `m_t_b`.
-    fn sweep_csv(m_t_b: &reentry_core::frames::Transform, joint: usize, offsets: &[f64]) -> String {
+    fn sweep_csv(
+        m_t_b: &reentry_kinematics::frames::Transform,
+        joint: usize,
+        offsets: &[f64],
+    ) -> String {
         let robot = RobotModel::kr500_r2830();
         let tool = Kuka::new(150.0, 20.0, -40.0, 0.0, 0.0, 0.0).to_transform();
         let mut s = String::from("name,x,y,z,angle\n");

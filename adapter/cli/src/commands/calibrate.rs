@@ -12,11 +12,13 @@
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use reentry_core::cell::Cell;
-use reentry_core::frames::Kuka;
-use reentry_core::station::{StationFile, Stats};
-use reentry_core::workflow::Progress;
-use reentry_core::workflow::run::{Devices, StageOptions, ToolReport, journal_path, run_calibrate};
+use reentry_kinematics::frames::Kuka;
+use reentry_station::cell::Cell;
+use reentry_station::station::{StationFile, Stats};
+use reentry_station::workflow::Progress;
+use reentry_station::workflow::run::{
+    Devices, Instruments, StageOptions, ToolReport, journal_path, run_calibrate,
+};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -68,7 +70,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     note_resume(&journal_path(&a.station, "calibrate"), a.fresh);
     let bars = Bars::new(a.json);
     let (station, tool) = runtime()?.block_on(async {
-        let mut dev = Devices::connect(&cell, true, !a.no_rehearsal).await?;
+        let mut dev = Devices::connect(
+            &cell,
+            Instruments {
+                tracker: true,
+                scanner: !a.no_rehearsal,
+            },
+        )
+        .await?;
         let s = run_calibrate(&cell, &opts, &a.station, poses, seed, &mut dev, &bars).await?;
         anyhow::Ok((s, dev.tool_report().cloned()))
     })?;
@@ -100,7 +109,7 @@ pub(crate) fn checked_poses(
         ),
     };
     let work = cell.resolve(&cell.compensation.work_holes);
-    let holes = reentry_core::points::read_holes(&work)?.len();
+    let holes = reentry_metrology::points::read_holes(&work)?.len();
     if n > holes || (n == 0 && !zero_ok) {
         anyhow::bail!(
             "{what} {n}: must be {} to {holes}, the number of work holes in {} (each pose is one of them)",

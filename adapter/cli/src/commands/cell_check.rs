@@ -4,7 +4,7 @@
 //! comments; `--json` prints the cell only).
 
 use anyhow::Context;
-use reentry_core::cell::{Cell, RANGES};
+use reentry_station::cell::{Cell, RANGES};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -6,8 +6,8 @@
 
 use super::fit::num;
 use anyhow::Context;
-use reentry_core::geometry::circle::{Circle, CircleOptions, fit_circle};
-use reentry_core::points::read_points;
+use reentry_metrology::geometry::circle::{Circle, CircleOptions, fit_circle};
+use reentry_metrology::points::read_points;
 use serde_json::{Value, json};
 use std::io::Write as _;
 use std::path::PathBuf;

@@ -7,9 +7,11 @@
 //! without one, from the fit alone (`"fit_only"`, optimistic).
 
 use super::calibrate::{Bars, check_result_path, kuka, note_resume, print_tool, runtime};
-use reentry_core::cell::Cell;
-use reentry_core::station::{Prediction, ReentryFile, StationFile};
-use reentry_core::workflow::run::{Devices, StageOptions, journal_path, run_compensate};
+use reentry_station::cell::Cell;
+use reentry_station::station::{Prediction, ReentryFile, StationFile};
+use reentry_station::workflow::run::{
+    Devices, Instruments, StageOptions, journal_path, run_compensate,
+};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -57,7 +59,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     note_resume(&journal_path(&a.out, "compensate"), a.fresh);
     let bars = Bars::new(a.json);
     let (c, tool) = runtime()?.block_on(async {
-        let mut dev = Devices::connect(&cell, false, true).await?;
+        let mut dev = Devices::connect(&cell, Instruments::SCANNER).await?;
         let c = run_compensate(&cell, &opts, &a.station, &a.out, a.force, &mut dev, &bars).await?;
         anyhow::Ok((c, dev.tool_report().cloned()))
     })?;

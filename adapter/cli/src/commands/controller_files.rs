@@ -14,8 +14,8 @@
 //! controller's address, so that `stream` answers only it.
 
 use anyhow::Context;
-use reentry_core::cell::Cell;
-use reentry_core::krl::{render_controller_files, rsi_config, write_files};
+use krl::render::{render_controller_files, rsi_config, write_files};
+use reentry_station::cell::Cell;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -85,7 +85,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         for n in names {
             println!("  {n}");
         }
-        let context = reentry_core::krl::rsi_context::runtime_file(cell.controller.rsi);
+        let context = krl::render::rsi_context::runtime_file(cell.controller.rsi);
         println!(
             "EthernetKRL config -> C:\\KRC\\ROBOTER\\Config\\User\\Common\\EthernetKRL\\; RSI config next to the context {context}; .src/.dat -> KRC:\\R1\\Program"
         );

@@ -19,18 +19,18 @@
 
 use super::calibrate::{Bars, runtime};
 use anyhow::Context;
-use reentry_core::cell::Cell;
-use reentry_core::frames::Transform;
-use reentry_core::krl::{self, Mode};
-use reentry_core::plot::{PALETTE, Plot, RefLine, Series};
-use reentry_core::points::read_holes;
-use reentry_core::station::{Prediction, Stats, Validation};
-use reentry_core::workflow::run::ToolReport;
+use krl::render::{self, Mode};
 use reentry_fixtures::demo::{Sequence, reentry_seed, station_sequence};
 use reentry_fixtures::krl_host::{DrillOptions, DrillReport, MeanMax, run_drilling, sources_of};
 use reentry_fixtures::mock::{EkiEndpoint, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::{SimConfig, Truth};
+use reentry_kinematics::frames::Transform;
+use reentry_metrology::points::read_holes;
+use reentry_station::cell::Cell;
+use reentry_station::plot::{PALETTE, Plot, RefLine, Series};
+use reentry_station::station::{Prediction, Stats, Validation};
+use reentry_station::workflow::run::ToolReport;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -122,7 +122,7 @@ struct Summary {
     seed: u64,
     /// The method of this run (the station's, `compensation.method`; default `tracked`):
     /// the `compensated_error_mm` below are its.
-    ours: reentry_core::cell::CompensationMethod,
+    ours: reentry_station::cell::CompensationMethod,
     /// The published figures.
     paper_published: MethodFigures,
     /// This run's figures per method: `paper` (the paper's plain SVD fit of the same
@@ -225,8 +225,8 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
     let product_in_base = dt * b_t_p;
     let krl_files = write_krl(&cell, &out, &product_in_base)?;
     history.record(|h| {
-        let station = reentry_core::station::StationFile::load(&station_path)?;
-        let rf = reentry_core::station::ReentryFile::load(&reentry_path)?;
+        let station = reentry_station::station::StationFile::load(&station_path)?;
+        let rf = reentry_station::station::ReentryFile::load(&reentry_path)?;
         let inputs = [
             ("cell", cell_path.as_path()),
             ("station", station_path.as_path()),
@@ -287,8 +287,8 @@ fn execute_krl(
     mode: Mode,
 ) -> anyhow::Result<DrillReport> {
     let holes = read_holes(&cell.resolve(&cell.compensation.work_holes))?;
-    let files = krl::render_drilling(cell, &holes, product_in_base, mode)
-        .map_err(reentry_core::Error::from)?;
+    let files = render::render_drilling(cell, &holes, product_in_base, mode)
+        .map_err(reentry_metrology::Error::from)?;
     Ok(run_drilling(
         &sources_of(&files),
         &cell.krl.program,
@@ -368,8 +368,8 @@ fn write_plots(
             line("paper after max 0.4366", PAPER_COMPENSATED.max, "#444444"),
         ],
     };
-    reentry_core::fsutil::write_atomic(&out.join("fig3_initial.svg"), fig3.to_svg().as_bytes())?;
-    reentry_core::fsutil::write_atomic(
+    reentry_station::fsutil::write_atomic(&out.join("fig3_initial.svg"), fig3.to_svg().as_bytes())?;
+    reentry_station::fsutil::write_atomic(
         &out.join("fig5_compensation.svg"),
         fig5.to_svg().as_bytes(),
     )?;
@@ -377,7 +377,7 @@ fn write_plots(
 }
 
 fn b_t_p_of(station: &Path) -> anyhow::Result<Transform> {
-    let s = reentry_core::station::StationFile::load(station)?;
+    let s = reentry_station::station::StationFile::load(station)?;
     Ok(s.product_in_base(station)?)
 }
 
@@ -387,11 +387,11 @@ fn write_krl(
     cell: &Cell,
     out: &Path,
     product_in_base: &Transform,
-) -> anyhow::Result<Vec<krl::KrlFile>> {
+) -> anyhow::Result<Vec<render::KrlFile>> {
     let holes = read_holes(&cell.resolve(&cell.compensation.work_holes))?;
-    let files = krl::render_drilling(cell, &holes, product_in_base, Mode::Base)
-        .map_err(reentry_core::Error::from)?;
-    krl::write_files(&out.join("krl"), &files)?;
+    let files = render::render_drilling(cell, &holes, product_in_base, Mode::Base)
+        .map_err(reentry_metrology::Error::from)?;
+    render::write_files(&out.join("krl"), &files)?;
     Ok(files)
 }
 
@@ -509,10 +509,13 @@ fn print_table(s: &Summary, truth_dt: &Transform) {
 mod tests {
     use super::*;
 
-    /// The ideal profile is the cell of before the error model: seed 1 gives the figures
-    /// published then (README, 4 decimals), draw for draw.
+    /// The ideal profile (the kinematic cell of before the error model) with the CAD fit:
+    /// seed 1's figures, pinned to 4 decimals (docs/demo.md), so that a change of the
+    /// station sequence or of the mock's noise streams shows. (They moved when the
+    /// validation started to reach each pose as the drill does, from its approach point:
+    /// one more arrival per pose draws the mock's repeatability once more.)
     #[test]
-    fn the_ideal_profile_keeps_the_figures_of_the_kinematic_cell() -> anyhow::Result<()> {
+    fn the_ideal_profile_with_the_cad_fit_gives_seed_1s_figures() -> anyhow::Result<()> {
         let dir = tempfile::tempdir()?;
         let cell = panel::write_cell_files(&dir.path().join("cell"))?;
         // The figures of before are those of the CAD fit (the workflow's method then): the
@@ -532,30 +535,30 @@ mod tests {
             history: Default::default(),
         };
         let (s, _) = execute(&a)?;
-        assert_eq!(s.ours, reentry_core::cell::CompensationMethod::Cad);
+        assert_eq!(s.ours, reentry_station::cell::CompensationMethod::Cad);
         let close = |a: f64, b: f64| (a - b).abs() < 5e-5;
         assert!(
-            close(s.initial_error_mm.mean, 0.1947),
+            close(s.initial_error_mm.mean, 0.1847),
             "{:?}",
             s.initial_error_mm
         );
         assert!(
-            close(s.initial_error_mm.max, 0.4328),
+            close(s.initial_error_mm.max, 0.4433),
             "{:?}",
             s.initial_error_mm
         );
         assert!(
-            close(s.uncompensated_error_mm.max, 10.6464),
+            close(s.uncompensated_error_mm.max, 10.6868),
             "{:?}",
             s.uncompensated_error_mm
         );
         assert!(
-            close(s.compensated_error_mm.mean, 0.0895),
+            close(s.compensated_error_mm.mean, 0.0978),
             "{:?}",
             s.compensated_error_mm
         );
         assert!(
-            close(s.compensated_error_mm.max, 0.1667),
+            close(s.compensated_error_mm.max, 0.1830),
             "{:?}",
             s.compensated_error_mm
         );

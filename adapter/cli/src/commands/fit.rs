@@ -6,12 +6,12 @@
 //! is 1 (so `--sigma` is refused as a contradiction); with `weight` columns the pair's
 //! weight is the product of both files' weights (a missing one counts 1) and σ comes from
 //! `--sigma` or is estimated; otherwise all pairs weigh the same. Refusals (exit 1) are
-//! [`reentry_core::geometry::FitError`]'s and the points files'.
+//! [`reentry_metrology::geometry::FitError`]'s and the points files'.
 
 use anyhow::{Context, bail};
-use reentry_core::frames::{FrameJson, Kuka};
-use reentry_core::geometry::fit::{FitOptions, RigidFit, rigid_fit};
-use reentry_core::points::{NamedPoint, match_by_name, read_points};
+use reentry_kinematics::frames::{FrameJson, Kuka};
+use reentry_metrology::geometry::fit::{FitOptions, RigidFit, rigid_fit};
+use reentry_metrology::points::{NamedPoint, match_by_name, read_points};
 use serde_json::{Value, json};
 use std::io::Write as _;
 use std::path::PathBuf;

@@ -10,9 +10,9 @@
 
 use crate::history_hook::resolve_url;
 use anyhow::{Context, bail};
-use reentry_core::station::{parse_rfc3339, unix_now};
 use reentry_history::report::{Report, svgs, text};
 use reentry_history::{AlarmOptions, Filter, alarms};
+use reentry_station::station::{parse_rfc3339, unix_now};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -129,7 +129,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         let plots = svgs(&shown);
         for (station, svg) in &plots {
             let p = svg_path(file, station, plots.len() > 1);
-            reentry_core::fsutil::write_atomic(&p, svg.as_bytes())?;
+            reentry_station::fsutil::write_atomic(&p, svg.as_bytes())?;
             if !a.json {
                 println!("ΔT of station {station} → {}", p.display());
             }

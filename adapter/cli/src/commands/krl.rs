@@ -13,14 +13,14 @@
 //! one that records none is reported as such.
 
 use anyhow::{Context, bail};
-use reentry_core::cell::Cell;
-use reentry_core::frames::Transform;
-use reentry_core::krl::check::check_files;
-use reentry_core::krl::{Mode, render_drilling, set_base_program, write_files};
-use reentry_core::points::read_holes;
-use reentry_core::station::{Accept, ReentryFile, StationFile, unix_now};
-use reentry_core::workflow::Arm;
-use reentry_core::workflow::run::check_configuration;
+use krl::render::lint::check_files;
+use krl::render::{Mode, render_drilling, set_base_program, write_files};
+use reentry_kinematics::frames::Transform;
+use reentry_metrology::points::read_holes;
+use reentry_station::cell::Cell;
+use reentry_station::station::{Accept, ReentryFile, StationFile, unix_now};
+use reentry_station::workflow::Arm;
+use reentry_station::workflow::run::check_configuration;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -130,13 +130,9 @@ fn is_left_temp(file: &str, program: &str) -> bool {
 /// is locked (a second `krl` into it is refused while one runs), temporary files a killed
 /// run left are removed, and after the set is in place the program's files of an earlier
 /// run that are not in it (modules, `_base`) are removed. Other programs' files stay.
-fn write_set(
-    out: &Path,
-    program: &str,
-    files: &[reentry_core::krl::KrlFile],
-) -> anyhow::Result<()> {
-    reentry_core::fsutil::create_out_dir(out)?;
-    let _lock = reentry_core::fsutil::lock_dir(out)?;
+fn write_set(out: &Path, program: &str, files: &[krl::render::KrlFile]) -> anyhow::Result<()> {
+    reentry_station::fsutil::create_out_dir(out)?;
+    let _lock = reentry_station::fsutil::lock_dir(out)?;
     let listing = || -> anyhow::Result<Vec<String>> {
         let mut names = Vec::new();
         for e in std::fs::read_dir(out).with_context(|| format!("listing {}", out.display()))? {
@@ -193,9 +189,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     // A hole's error is the holes file's; a setting's is the cell file's.
     let files = render_drilling(&cell, &holes, &frame, mode).map_err(|e| {
         let whose = match &e {
-            reentry_core::krl::KrlError::Setting { field, .. } if field != "holes" => {
-                a.cell.display()
-            }
+            krl::render::KrlError::Setting { field, .. } if field != "holes" => a.cell.display(),
             _ => holes_path.display(),
         };
         anyhow::anyhow!("{whose}: {e}")

@@ -8,8 +8,8 @@
 //! gives the tool (`TOOL_DATA[controller.tool]`); without one the default cell is used.
 //! `mock --run` stays the command for drilling programs with the per-hole report.
 
-use reentry_core::cell::Cell;
 use reentry_fixtures::krl_host::{krl_files, run_krl};
+use reentry_station::cell::Cell;
 use std::path::PathBuf;
 use std::process::ExitCode;
 

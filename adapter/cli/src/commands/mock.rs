@@ -27,12 +27,12 @@
 
 use anyhow::{Context, bail};
 use protocols::rsi::config::RsiConfig;
-use reentry_core::cell::Cell;
-use reentry_core::frames::{FrameJson, Kuka};
 use reentry_fixtures::mock::{
     self, MockController, MockHandle, MockOptions, RsiSettings, RsiStatus, Timing,
 };
 use reentry_fixtures::truth::SimConfig;
+use reentry_kinematics::frames::{FrameJson, Kuka};
+use reentry_station::cell::Cell;
 use serde_json::json;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -311,7 +311,7 @@ async fn rsi_on(
     let path = file.or_else(|| cell.controller.rsi_config.as_ref().map(|p| cell.resolve(p)));
     let config = match path {
         Some(p) => {
-            let text = reentry_core::fsutil::read_text(&p)?;
+            let text = reentry_station::fsutil::read_text(&p)?;
             RsiConfig::from_xml(&text).with_context(|| format!("{}", p.display()))?
         }
         None => RsiConfig::adapter_default(&addr.ip().to_string(), addr.port()),

@@ -5,10 +5,10 @@
 //! and the provenance (`reentry_report`). Written atomically; prints its path and SHA-256.
 
 use anyhow::Context;
-use reentry_core::fsutil::write_atomic;
-use reentry_core::station::{StationFile, sha256_hex, utc_now_rfc3339};
 use reentry_report::load::{Sources, from_files};
 use reentry_report::{Trend, TrendPoint};
+use reentry_station::fsutil::write_atomic;
+use reentry_station::station::{StationFile, sha256_hex, utc_now_rfc3339};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -178,10 +178,10 @@ pub(crate) fn demo_report(
     out: &Path,
     cell: &Path,
     seed: u64,
-    uncompensated: &reentry_core::station::Validation,
+    uncompensated: &reentry_station::station::Validation,
 ) -> anyhow::Result<PathBuf> {
     let unc = out.join("validation_uncompensated.json");
-    reentry_core::fsutil::write_json_atomic(&unc, uncompensated)?;
+    reentry_station::fsutil::write_json_atomic(&unc, uncompensated)?;
     let a = Args {
         station: out.join("station.json"),
         correction: Some(out.join("reentry.json")),

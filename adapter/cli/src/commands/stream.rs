@@ -18,16 +18,14 @@
 //! `controller-files` generates. `--frame product` (default) is for the nominal program
 //! running under the calibrated product base (BASE_DATA = B_T_P, the `krl` mode `base`
 //! program without re-running its set-base program); `--frame robot` for a program in
-//! `$NULLFRAME`. This module parses and prints; the logic is `reentry_core::stream`.
+//! `$NULLFRAME`. This module parses and prints; the logic is `reentry_stream`.
 
 use anyhow::Context;
 use protocols::rsi::config::RsiConfig;
-use reentry_core::cell::Cell;
-use reentry_core::frames::Transform;
-use reentry_core::station::{Accept, ReentryFile, unix_now};
-use reentry_core::stream::{
-    Control, EndReason, Mode, Report, Settings, Streamer, Target, Wait, bind,
-};
+use reentry_kinematics::frames::Transform;
+use reentry_station::cell::Cell;
+use reentry_station::station::{Accept, ReentryFile, unix_now};
+use reentry_stream::{Control, EndReason, Mode, Report, Settings, Streamer, Target, Wait, bind};
 use serde::Serialize;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -168,7 +166,7 @@ fn serve(a: Args, bound: impl FnOnce(SocketAddr)) -> anyhow::Result<Out> {
         .or_else(|| cell.controller.rsi_config.as_ref().map(|p| cell.resolve(p)));
     let (config, config_name) = match &config_path {
         Some(p) => {
-            let text = reentry_core::fsutil::read_text(p)?;
+            let text = reentry_station::fsutil::read_text(p)?;
             let c = RsiConfig::from_xml(&text).with_context(|| format!("{}", p.display()))?;
             c.check_streamable().with_context(|| {
                 format!("{}: the stream cannot run this RSI config", p.display())
@@ -220,9 +218,9 @@ fn serve(a: Args, bound: impl FnOnce(SocketAddr)) -> anyhow::Result<Out> {
         let c = ctl.clone();
         let mut server = tokio::task::spawn_blocking(move || {
             if let Some(n) = cpu {
-                reentry_core::stream::pin_to_cpu(n)?;
+                reentry_stream::pin_to_cpu(n)?;
             }
-            reentry_core::stream::run_thread(&socket, streamer, &c, deadline, wait)
+            reentry_stream::run_thread(&socket, streamer, &c, deadline, wait)
         });
         anyhow::Ok(tokio::select! {
             r = &mut server => r,
@@ -370,8 +368,8 @@ mod tests {
     use super::*;
     use protocols::rsi::reply::SenLayout;
     use protocols::rsi::state::{RobLayout, RobState};
-    use reentry_core::frames::{FrameJson, Kuka};
-    use reentry_core::station::Provenance;
+    use reentry_kinematics::frames::{FrameJson, Kuka};
+    use reentry_station::station::Provenance;
     use std::net::UdpSocket;
 
     fn reentry_file(dir: &std::path::Path) -> PathBuf {
@@ -379,7 +377,7 @@ mod tests {
         let b_t_p = Kuka::new(2200.0, -400.0, 500.0, 90.0, 0.0, 0.0).to_transform();
         let rf = ReentryFile {
             cell: "t".into(),
-            method: reentry_core::cell::CompensationMethod::Cad,
+            method: reentry_station::cell::CompensationMethod::Cad,
             correction: FrameJson::from_transform(&delta),
             product_in_base: FrameJson::from_transform(&(delta * b_t_p)),
             covariance: [[0.0; 6]; 6],
@@ -395,7 +393,7 @@ mod tests {
             validation: None,
             provenance: Provenance {
                 tool_version: "test".into(),
-                created_utc: reentry_core::station::utc_now_rfc3339(),
+                created_utc: reentry_station::station::utc_now_rfc3339(),
                 inputs: Vec::new(),
             },
         };
@@ -556,8 +554,7 @@ mod tests {
         let delta = Kuka::new(2.0, -1.0, 0.5, 0.02, 0.01, -0.03).to_transform();
         let b_t_p = Kuka::new(2200.0, -400.0, 500.0, 90.0, 0.0, 0.0).to_transform();
         let x = Kuka::new(300.0, 200.0, 100.0, 0.0, 90.0, 0.0).to_transform();
-        let want =
-            reentry_core::stream::correction::korr_for(&(b_t_p.inverse() * delta * b_t_p), &x);
+        let want = reentry_stream::correction::korr_for(&(b_t_p.inverse() * delta * b_t_p), &x);
         for (g, w) in r.target.iter().zip(&want) {
             assert!((g - w).abs() < 1e-6, "{:?} vs {want:?}", r.target);
         }

@@ -8,12 +8,12 @@
 //! variant) and two SVG plots into DIR.
 
 use anyhow::Context;
-use reentry_core::cell::Cell;
-use reentry_core::fsutil::write_atomic;
 use reentry_fixtures::study::{
     self, Method, MethodSummary, OURS, Row, Setup, Spread, StudyConfig, paper_figures,
 };
 use reentry_fixtures::truth::SimConfig;
+use reentry_station::cell::Cell;
+use reentry_station::fsutil::write_atomic;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -5,9 +5,11 @@
 //! B_T_P·P_p (the calibration's figure, or the uncompensated one after a re-entry).
 
 use super::calibrate::{Bars, checked_poses, note_resume, print_tool, runtime, stats};
-use reentry_core::cell::Cell;
-use reentry_core::station::{Accept, ReentryFile, StationFile, unix_now};
-use reentry_core::workflow::run::{Devices, Frames, StageOptions, journal_path, run_validate};
+use reentry_station::cell::Cell;
+use reentry_station::station::{Accept, ReentryFile, StationFile, unix_now};
+use reentry_station::workflow::run::{
+    Devices, Frames, Instruments, StageOptions, journal_path, run_validate,
+};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -75,7 +77,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     );
     let bars = Bars::new(a.json);
     let (v, tool) = runtime()?.block_on(async {
-        let mut dev = Devices::connect(&cell, true, false).await?;
+        let mut dev = Devices::connect(&cell, Instruments::TRACKER).await?;
         let v = run_validate(
             &cell, &opts, &a.station, &frames, label, poses, seed, &mut dev, &bars,
         )

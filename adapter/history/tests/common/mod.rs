@@ -5,7 +5,7 @@ use reentry_history::{Digest, Figures, HoleResidual, Kind, Record};
 
 /// RFC 3339 of `unix` seconds.
 pub fn at(unix: u64) -> String {
-    reentry_core::station::rfc3339(unix)
+    reentry_station::station::rfc3339(unix)
 }
 
 /// A record of `kind` at `station`, time `unix`, with `holes` residuals.
