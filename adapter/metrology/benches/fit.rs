@@ -2,8 +2,9 @@
 //! (`cargo bench -p reentry-metrology --bench fit`). Target: ≥ 50 M pairs/s on one core.
 //! The fit is one accumulation pass (weighted sums, cross-covariance, scatter), a 3×3
 //! SVD, a residual pass and, above `LOO_MAX` pairs, the plain χ² residual test.
-//! `baseline_read` times one bare pass over both point sets: the fit needs two such
-//! passes, so on a memory-bound machine its floor is twice the baseline.
+//! `baseline_read` times one bare pass over both point sets (48 MB). `read_bound` times what
+//! the fit must read, written the same way: two passes over both point sets and the
+//! weights (112 MB), so on a memory-bound machine it is the fit's floor.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
@@ -65,6 +66,22 @@ fn bench(c: &mut Criterion) {
                 .map(|(p, q)| p.x + p.y + p.z + q.x + q.y + q.z)
                 .sum();
             black_box(s)
+        })
+    });
+    // The fit's own read bound: what its two passes must read (both point sets and the
+    // weights, twice: 112 MB), written the same way as `baseline_read`.
+    g.bench_function("read_bound_1e6_pairs", |b| {
+        b.iter(|| {
+            let pass = || -> f64 {
+                black_box(&from)
+                    .iter()
+                    .zip(black_box(&to))
+                    .zip(black_box(&weights))
+                    .map(|((p, q), w)| p.x + p.y + p.z + q.x + q.y + q.z + w)
+                    .sum()
+            };
+            let s = pass();
+            black_box(s + pass())
         })
     });
     g.finish();

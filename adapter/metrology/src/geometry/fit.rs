@@ -240,6 +240,18 @@ impl Moments {
         self.sqq += w * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
     }
 
+    /// Add the sums of another chunk.
+    fn merge(&mut self, o: &Self) {
+        self.w += o.w;
+        self.sqq += o.sqq;
+        let pairs = self.sp.iter_mut().zip(&o.sp);
+        let pairs = pairs.chain(self.sq.iter_mut().zip(&o.sq));
+        let pairs = pairs.chain(self.spq.iter_mut().zip(&o.spq));
+        for (a, b) in pairs.chain(self.spp.iter_mut().zip(&o.spp)) {
+            *a += b;
+        }
+    }
+
     fn is_finite(&self) -> bool {
         self.w.is_finite()
             && self.sqq.is_finite()
@@ -253,78 +265,236 @@ impl Moments {
     }
 }
 
-/// The sums of [`Moments`] laid out for the hot loop: each of the three weighted
-/// from-coordinates times all six shifted coordinates (from then to), and the weighted
-/// coordinates themselves, so every row is a run of products by one factor that the
-/// compiler packs two to a register (SSE2). Three products per pair are redundant (yx,
-/// zx, zy); they cost less than the shuffles that would avoid them.
+/// Pairs in flight in the hot loops of the accumulation pass. Every running sum is kept
+/// once per lane, lane `l` taking pairs `l`, `l + LANES`, … of a block, so the work of one
+/// pair is the same scalar arithmetic in every lane and the compiler packs the lanes into
+/// SIMD registers (two f64 to an SSE2 register) with no shuffles between them. The lanes
+/// are added in lane order at the end of each chunk.
+const LANES: usize = 2;
+
+/// One value per lane.
+type Lane = [f64; LANES];
+
+/// `LANES` consecutive values from `a`.
+#[inline(always)]
+fn lane(a: &[f64]) -> Lane {
+    let mut v = [0.0; LANES];
+    v.copy_from_slice(&a[..LANES]);
+    v
+}
+
+/// Pairs per block of the accumulation pass: the block's shifted coordinates, weights
+/// and weighted FROM coordinates, coordinate by coordinate, take 10 KB and stay in L1
+/// for the three loops over them.
+const BLOCK: usize = 128;
+
+/// One block of pairs shifted by the reference pair, coordinate by coordinate ("structure
+/// of arrays"): `p[k][i]` is coordinate k of pair i, `wp[k][i] = w[i]·p[k][i]`. Past the
+/// block's pairs every entry is 0, so the loops always run over the whole block and the
+/// padding adds exactly 0 to every sum.
+struct Soa {
+    p: [[f64; BLOCK]; 3],
+    q: [[f64; BLOCK]; 3],
+    w: [f64; BLOCK],
+    wp: [[f64; BLOCK]; 3],
+}
+
+impl Soa {
+    fn new() -> Self {
+        Self {
+            p: [[0.0; BLOCK]; 3],
+            q: [[0.0; BLOCK]; 3],
+            w: [0.0; BLOCK],
+            wp: [[0.0; BLOCK]; 3],
+        }
+    }
+
+    /// Load up to [`BLOCK`] pairs `f`, `t` (weights `w`, else 1) shifted by (p0, q0): one
+    /// plain loop per pair, which the compiler vectorises two pairs at a time.
+    #[inline(always)]
+    fn fill(
+        &mut self,
+        f: &[Vector3<f64>],
+        t: &[Vector3<f64>],
+        w: Option<&[f64]>,
+        p0: &Vector3<f64>,
+        q0: &Vector3<f64>,
+    ) {
+        let n = f.len().min(t.len()).min(BLOCK);
+        let (f, t) = (&f[..n], &t[..n]);
+        match w {
+            None => {
+                self.w[..n].fill(1.0);
+                for i in 0..n {
+                    for k in 0..3 {
+                        let p = f[i][k] - p0[k];
+                        self.p[k][i] = p;
+                        self.q[k][i] = t[i][k] - q0[k];
+                        self.wp[k][i] = p;
+                    }
+                }
+            }
+            Some(w) => {
+                let w = &w[..n];
+                self.w[..n].copy_from_slice(w);
+                for i in 0..n {
+                    for k in 0..3 {
+                        let p = f[i][k] - p0[k];
+                        self.p[k][i] = p;
+                        self.q[k][i] = t[i][k] - q0[k];
+                        self.wp[k][i] = w[i] * p;
+                    }
+                }
+            }
+        }
+        if n < BLOCK {
+            let rows = self.p.iter_mut().chain(&mut self.q).chain(&mut self.wp);
+            for v in rows.chain(std::iter::once(&mut self.w)) {
+                v[n..].fill(0.0);
+            }
+        }
+    }
+}
+
+/// The sums of [`Moments`] per lane, for the hot loops of the accumulation pass.
 #[derive(Debug, Clone, Copy, Default)]
 struct Acc {
-    w: f64,
-    /// Σ w (p, q).
-    s: [f64; 6],
-    /// Σ w p_k (p, q), k = x, y, z.
-    rows: [[f64; 6]; 3],
-    sqq: f64,
+    w: Lane,
+    sp: [Lane; 3],
+    sq: [Lane; 3],
+    /// Σ w p qᵀ, row-major.
+    spq: [Lane; 9],
+    /// Σ w p pᵀ: xx, xy, xz, yy, yz, zz.
+    spp: [Lane; 6],
+    sqq: Lane,
 }
 
 impl Acc {
+    /// Add one block: three loops over it, each with fewer running sums than the SIMD
+    /// registers hold (all 23 at once would not fit and would go through memory). The
+    /// sums are copied into locals so that they stay in registers, and each loop is a
+    /// function of its own: inlined together, the compiler pairs the wrong values into
+    /// its SIMD registers and shuffles them.
     #[inline(always)]
-    fn add(&mut self, p: Vector3<f64>, q: Vector3<f64>, w: f64) {
-        let v = [p.x, p.y, p.z, q.x, q.y, q.z];
-        let wv = [w * v[0], w * v[1], w * v[2], w * v[3], w * v[4], w * v[5]];
-        self.w += w;
-        for (a, b) in self.s.iter_mut().zip(&wv) {
-            *a += b;
-        }
-        for (row, f) in self.rows.iter_mut().zip(&wv[..3]) {
-            for (a, b) in row.iter_mut().zip(&v) {
-                *a += f * b;
-            }
-        }
-        self.sqq += w * (q.x * q.x + q.y * q.y + q.z * q.z);
+    fn add_block(&mut self, b: &Soa) {
+        self.add_sums(b);
+        self.add_cross(b);
+        self.add_scatter(b);
     }
 
-    /// Add the sums of another chunk.
-    fn merge(&mut self, o: &Self) {
-        self.w += o.w;
-        for (a, b) in self.s.iter_mut().zip(&o.s) {
-            *a += b;
-        }
-        for (ra, rb) in self.rows.iter_mut().zip(&o.rows) {
-            for (a, b) in ra.iter_mut().zip(rb) {
-                *a += b;
+    /// Σ w, Σ w p, Σ w q, Σ w |q|² of one block.
+    #[inline(never)]
+    fn add_sums(&mut self, b: &Soa) {
+        let (mut sw, mut sp, mut sq, mut sqq) = (self.w, self.sp, self.sq, self.sqq);
+        for i in (0..BLOCK).step_by(LANES) {
+            let w = lane(&b.w[i..]);
+            let mut qq = [0.0; LANES];
+            for k in 0..3 {
+                let (wp, q) = (lane(&b.wp[k][i..]), lane(&b.q[k][i..]));
+                for l in 0..LANES {
+                    sp[k][l] += wp[l];
+                    let wq = w[l] * q[l];
+                    sq[k][l] += wq;
+                    qq[l] += wq * q[l];
+                }
+            }
+            for l in 0..LANES {
+                sw[l] += w[l];
+                sqq[l] += qq[l];
             }
         }
-        self.sqq += o.sqq;
+        (self.w, self.sp, self.sq, self.sqq) = (sw, sp, sq, sqq);
     }
 
-    /// The sums of one chunk of pairs shifted by (p0, q0), and its smallest weight.
+    /// Σ w p qᵀ of one block.
+    #[inline(never)]
+    fn add_cross(&mut self, b: &Soa) {
+        let mut spq = self.spq;
+        for i in (0..BLOCK).step_by(LANES) {
+            let q = [lane(&b.q[0][i..]), lane(&b.q[1][i..]), lane(&b.q[2][i..])];
+            for k in 0..3 {
+                let wp = lane(&b.wp[k][i..]);
+                for j in 0..3 {
+                    for l in 0..LANES {
+                        spq[3 * k + j][l] += wp[l] * q[j][l];
+                    }
+                }
+            }
+        }
+        self.spq = spq;
+    }
+
+    /// Σ w p pᵀ of one block.
+    #[inline(never)]
+    fn add_scatter(&mut self, b: &Soa) {
+        let mut spp = self.spp;
+        for i in (0..BLOCK).step_by(LANES) {
+            let p = [lane(&b.p[0][i..]), lane(&b.p[1][i..]), lane(&b.p[2][i..])];
+            let wp = [
+                lane(&b.wp[0][i..]),
+                lane(&b.wp[1][i..]),
+                lane(&b.wp[2][i..]),
+            ];
+            for l in 0..LANES {
+                spp[0][l] += wp[0][l] * p[0][l];
+                spp[1][l] += wp[0][l] * p[1][l];
+                spp[2][l] += wp[0][l] * p[2][l];
+                spp[3][l] += wp[1][l] * p[1][l];
+                spp[4][l] += wp[1][l] * p[2][l];
+                spp[5][l] += wp[2][l] * p[2][l];
+            }
+        }
+        self.spp = spp;
+    }
+
+    /// The lanes added in lane order.
+    fn moments(&self) -> Moments {
+        let s = |v: &Lane| v.iter().fold(0.0, |a, b| a + b);
+        Moments {
+            w: s(&self.w),
+            sp: self.sp.each_ref().map(s),
+            sq: self.sq.each_ref().map(s),
+            spq: self.spq.each_ref().map(s),
+            spp: self.spp.each_ref().map(s),
+            sqq: s(&self.sqq),
+        }
+    }
+
+    /// The sums of one chunk of pairs shifted by (p0, q0), and its smallest weight: the
+    /// accumulation pass over the chunk, block by block.
     fn of_chunk(
         from: &[Vector3<f64>],
         to: &[Vector3<f64>],
         weights: Option<&[f64]>,
         p0: Vector3<f64>,
         q0: Vector3<f64>,
-    ) -> (Self, f64) {
+    ) -> (Moments, f64) {
         let mut a = Self::default();
-        match weights {
-            None => {
-                for (p, q) in from.iter().zip(to) {
-                    a.add(p - p0, q - q0, 1.0);
+        let mut soa = Soa::new();
+        // `<` rather than `f64::min`: cheaper, and NaN shows in the sums.
+        let lt = |w: f64, m: f64| if w < m { w } else { m };
+        let mut m: Lane = [f64::INFINITY; LANES];
+        let mut wmin = if weights.is_some() {
+            f64::INFINITY
+        } else {
+            1.0
+        };
+        for (i, (fb, tb)) in from.chunks(BLOCK).zip(to.chunks(BLOCK)).enumerate() {
+            let wb = weights.map(|w| &w[i * BLOCK..i * BLOCK + fb.len()]);
+            soa.fill(fb, tb, wb, &p0, &q0);
+            a.add_block(&soa);
+            if let Some(wb) = wb {
+                let wc = wb.chunks_exact(LANES);
+                wmin = wc.remainder().iter().fold(wmin, |m, &w| lt(w, m));
+                for w in wc {
+                    for l in 0..LANES {
+                        m[l] = lt(w[l], m[l]);
+                    }
                 }
-                (a, 1.0)
-            }
-            Some(ws) => {
-                let mut wmin = f64::INFINITY;
-                for ((p, q), &w) in from.iter().zip(to).zip(ws) {
-                    a.add(p - p0, q - q0, w);
-                    // `<` rather than `f64::min`: cheaper, and NaN shows in the sums.
-                    wmin = if w < wmin { w } else { wmin };
-                }
-                (a, wmin)
             }
         }
+        let wmin = m.iter().fold(wmin, |a, &w| lt(w, a));
+        (a.moments(), wmin)
     }
 
     /// The sums over all pairs: per chunk (in parallel from [`PARALLEL_MIN`] pairs), then
@@ -335,12 +505,12 @@ impl Acc {
         weights: Option<&[f64]>,
         p0: Vector3<f64>,
         q0: Vector3<f64>,
-    ) -> (Self, f64) {
+    ) -> (Moments, f64) {
         let part = |(i, (f, t)): (usize, Pts<'_>)| {
             let w = weights.map(|w| &w[i * CHUNK..i * CHUNK + f.len()]);
             Self::of_chunk(f, t, w, p0, q0)
         };
-        let parts: Vec<(Self, f64)> = if from.len() >= PARALLEL_MIN {
+        let parts: Vec<(Moments, f64)> = if from.len() >= PARALLEL_MIN {
             from.par_chunks(CHUNK)
                 .zip(to.par_chunks(CHUNK))
                 .enumerate()
@@ -353,25 +523,13 @@ impl Acc {
                 .map(part)
                 .collect()
         };
-        let mut acc = Self::default();
+        let mut acc = Moments::default();
         let mut wmin = f64::INFINITY;
         for (a, w) in &parts {
             acc.merge(a);
             wmin = if *w < wmin { *w } else { wmin };
         }
         (acc, wmin)
-    }
-
-    fn moments(&self) -> Moments {
-        let [x, y, z] = &self.rows;
-        Moments {
-            w: self.w,
-            sp: [self.s[0], self.s[1], self.s[2]],
-            sq: [self.s[3], self.s[4], self.s[5]],
-            spq: [x[3], x[4], x[5], y[3], y[4], y[5], z[3], z[4], z[5]],
-            spp: [x[0], x[1], x[2], y[1], y[2], z[2]],
-            sqq: self.sqq,
-        }
     }
 }
 
@@ -401,9 +559,7 @@ impl Problem {
         let mut wmin = 1.0f64;
         match active {
             None => {
-                let (a, w) = Acc::of_all(from, to, weights, p0, q0);
-                m = a.moments();
-                wmin = w;
+                (m, wmin) = Acc::of_all(from, to, weights, p0, q0);
             }
             Some(act) => {
                 for (i, (p, q)) in from.iter().zip(to).enumerate() {
@@ -885,6 +1041,7 @@ fn residuals_of(
                 .zip(to.par_chunks(CHUNK))
                 .zip(r.par_chunks_mut(CHUNK).zip(fl))
                 .enumerate()
+                .rev()
                 .map(job)
                 .collect()
         } else {
@@ -899,11 +1056,13 @@ fn residuals_of(
                 .zip(to.chunks(CHUNK))
                 .zip(r.chunks_mut(CHUNK).zip(fl))
                 .enumerate()
+                .rev()
                 .map(job)
                 .collect()
         };
+        // The chunks ran last first (see above); their sums are added first to last.
         let mut mx = 0.0f64;
-        for l in &parts {
+        for l in parts.iter().rev() {
             ss += l.s.iter().sum::<f64>();
             ss_w += l.sw.iter().sum::<f64>();
             mx = l.mx.iter().fold(mx, |a, b| a.max(*b));
@@ -1320,7 +1479,7 @@ mod tests {
         let (one, wmin_one) = Acc::of_chunk(&from, &to, Some(&w), p0, q0);
         let (all, wmin_all) = Acc::of_all(&from, &to, Some(&w), p0, q0);
         assert_eq!(wmin_one, wmin_all);
-        let (a, b) = (one.moments(), all.moments());
+        let (a, b) = (one, all);
         let pairs = [(a.w, b.w), (a.sqq, b.sqq)]
             .into_iter()
             .chain(a.sp.iter().copied().zip(b.sp.iter().copied()))
