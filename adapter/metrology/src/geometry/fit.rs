@@ -1514,6 +1514,58 @@ mod tests {
         assert_eq!(res.r, res2.r);
     }
 
+    #[test]
+    fn blocked_sums_equal_pair_by_pair_sums_at_every_length() {
+        // Partial blocks and odd lengths: the padding of a block must add exactly 0.
+        let (from, to, w) = large_problem(23);
+        for n in [
+            1,
+            2,
+            3,
+            BLOCK - 1,
+            BLOCK,
+            BLOCK + 1,
+            3 * BLOCK + 5,
+            CHUNK + 3,
+        ] {
+            let (f, t, w) = (&from[..n], &to[..n], &w[..n]);
+            let (p0, q0) = (f[0], t[0]);
+            let mut one = Moments::default();
+            for ((p, q), w) in f.iter().zip(t).zip(w) {
+                one.add(Problem::arr(p - p0), Problem::arr(q - q0), *w);
+            }
+            let wmin_one = w.iter().copied().fold(f64::INFINITY, f64::min);
+            for (weights, m1, wm1) in [
+                (Some(w), one, wmin_one),
+                (
+                    None,
+                    {
+                        let mut m = Moments::default();
+                        for (p, q) in f.iter().zip(t) {
+                            m.add(Problem::arr(p - p0), Problem::arr(q - q0), 1.0);
+                        }
+                        m
+                    },
+                    1.0,
+                ),
+            ] {
+                let (m, wmin) = Acc::of_chunk(f, t, weights, p0, q0);
+                assert_eq!(wmin, wm1, "n = {n}");
+                let pairs = [(m.w, m1.w), (m.sqq, m1.sqq)]
+                    .into_iter()
+                    .chain(m.sp.iter().copied().zip(m1.sp.iter().copied()))
+                    .chain(m.sq.iter().copied().zip(m1.sq.iter().copied()))
+                    .chain(m.spq.iter().copied().zip(m1.spq.iter().copied()))
+                    .chain(m.spp.iter().copied().zip(m1.spp.iter().copied()));
+                for (x, y) in pairs {
+                    // Summation order only; the scale is the largest sum of its kind.
+                    let scale = (n as f64) * 1e7;
+                    assert!((x - y).abs() <= 1e-13 * scale, "n = {n}: {x} vs {y}");
+                }
+            }
+        }
+    }
+
     /// Six reference holes on a wing-panel-sized part, base coordinates (mm).
     fn holes() -> Vec<Vector3<f64>> {
         vec![
