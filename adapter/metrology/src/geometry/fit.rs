@@ -336,8 +336,8 @@ impl Soa {
             }
             Some(w) => {
                 let w = &w[..n];
-                self.w[..n].copy_from_slice(w);
                 for i in 0..n {
+                    self.w[i] = w[i];
                     for k in 0..3 {
                         let p = f[i][k] - p0[k];
                         self.p[k][i] = p;
@@ -893,34 +893,30 @@ struct Residuals {
     flags: Option<Vec<bool>>,
 }
 
-/// The squared residual of a pair under a solution, on coordinates shifted by the first
-/// pair and written out in scalars so the hot loop stays in registers.
+/// The squared residual |R·p + t − q|² of a pair under a solution, written out in scalars
+/// so the hot loop stays in registers. On unshifted coordinates: at tracker scale (10⁴ mm)
+/// its rounding is about 10⁻¹² mm, and shifting would cost six subtractions per pair.
 #[derive(Debug, Clone, Copy)]
 struct Residual {
-    p0: Vector3<f64>,
-    q0: Vector3<f64>,
-    ts: Vector3<f64>,
+    t: Vector3<f64>,
     m: [[f64; 3]; 3],
 }
 
 impl Residual {
-    fn new(sol: &Solution, p0: Vector3<f64>, q0: Vector3<f64>) -> Self {
+    fn new(sol: &Solution) -> Self {
         let r = sol.r;
         Self {
-            p0,
-            q0,
-            ts: sol.r * p0 + sol.t - q0,
+            t: sol.t,
             m: std::array::from_fn(|i| std::array::from_fn(|j| r[(i, j)])),
         }
     }
 
     #[inline(always)]
     fn sq(&self, p: &Vector3<f64>, q: &Vector3<f64>) -> f64 {
-        let (m, p0, q0, ts) = (&self.m, self.p0, self.q0, self.ts);
-        let (x, y, z) = (p.x - p0.x, p.y - p0.y, p.z - p0.z);
-        let dx = m[0][0] * x + m[0][1] * y + m[0][2] * z + ts.x - (q.x - q0.x);
-        let dy = m[1][0] * x + m[1][1] * y + m[1][2] * z + ts.y - (q.y - q0.y);
-        let dz = m[2][0] * x + m[2][1] * y + m[2][2] * z + ts.z - (q.z - q0.z);
+        let (m, t) = (&self.m, &self.t);
+        let dx = m[0][0] * p.x + m[0][1] * p.y + m[0][2] * p.z + t.x - q.x;
+        let dy = m[1][0] * p.x + m[1][1] * p.y + m[1][2] * p.z + t.y - q.y;
+        let dz = m[2][0] * p.x + m[2][1] * p.y + m[2][2] * p.z + t.z - q.z;
         dx * dx + dy * dy + dz * dz
     }
 }
@@ -1017,7 +1013,7 @@ fn residuals_of(
     let n = from.len();
     let k = test_k.unwrap_or(0.0);
     let test = test_k.is_some();
-    let one = Residual::new(sol, from[0], to[0]);
+    let one = Residual::new(sol);
     let mut flags = vec![false; if test { n } else { 0 }];
     let mut r: Vec<f64> = vec![0.0; n];
     let (mut ss_w, mut ss, mut max) = (0.0, 0.0, 0.0f64);
@@ -1497,7 +1493,7 @@ mod tests {
         let res = residuals_of(&from, &to, Some(&w), &active, true, &sol, Some(k));
         let mut r1 = vec![0.0; from.len()];
         let mut f1 = vec![false; from.len()];
-        let one = Residual::new(&sol, from[0], to[0]);
+        let one = Residual::new(&sol);
         let l = residual_chunk(&one, &from, &to, Some(&w), &mut r1, &mut f1, true, k);
         assert_eq!(res.r, r1);
         assert_eq!(res.flags.as_deref(), Some(&f1[..]));
