@@ -236,23 +236,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let first_seed = study::trial_seed(a.seed, 0);
     let truth0 = truth_for(&cell, first_seed)?;
     let (station0, _) = calibrated(&setup, &truth0, 0, first_seed)?;
-    let standoff = cell.compensation.scan_standoff_mm;
-    let (candidates, unreachable): (Vec<Hole>, Vec<Hole>) =
-        candidates_all.into_iter().partition(|h| {
-            scan_pose(h, &setup.arm.roll, standoff)
-                .ok()
-                .and_then(|t| {
-                    reach(
-                        &setup.arm.robot,
-                        &setup.arm.tool,
-                        &(station0.product_in_base * t),
-                        &setup.arm.home,
-                        &h.name,
-                    )
-                    .ok()
-                })
-                .is_some()
-        });
+    let (candidates, unreachable) = reachable(&setup, &station0, candidates_all);
     if !unreachable.is_empty() && !a.json {
         eprintln!(
             "note: {} candidate(s) dropped, their scan pose is out of reach: {}",
@@ -265,87 +249,20 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 .join(", ")
         );
     }
-    let model = match a.sigma_mm {
-        Some(s) => {
-            if !(s.is_finite() && s > 0.0) {
-                bail!("--sigma-mm must be a finite number > 0, got {s}");
-            }
-            ErrorModel::isotropic(s, s)
-        }
-        None => {
-            let nominal: Vec<Vector3<f64>> = station0.validation.iter().map(|h| h.p).collect();
-            let measured: Vec<Vector3<f64>> = nominal
-                .iter()
-                .zip(&station0.calibration_errors)
-                .map(|(p, e)| p + e)
-                .collect();
-            let (positioning, _) = advisor::positioning_covariance(&nominal, &measured).context(
-                "the simulated calibration's validation gives no positioning covariance",
-            )?;
-            ErrorModel {
-                reference_sigma_mm: (positioning.trace() / 3.0 + cell.scanner.sigma_mm.powi(2))
-                    .sqrt(),
-                positioning,
-            }
-        }
-    };
+    let model = error_model(a.sigma_mm, &cell, &station0)?;
     let cand_p: Vec<Vector3<f64>> = candidates.iter().map(|h| h.p).collect();
     let work_p: Vec<Vector3<f64>> = work_holes.iter().map(|h| h.p).collect();
     let advice = advisor::advise(&cand_p, &work_p, a.k, &model)?;
     let paper = advisor::paper_like(&cand_p, &work_p, a.k);
-    let predicted = |idx: &[usize]| {
-        let refs: Vec<Vector3<f64>> = idx.iter().map(|&i| cand_p[i]).collect();
-        advisor::worst_case(&refs, &work_p, &model).map_or(f64::INFINITY, |w| w.0)
+    let pick = |idx: &[usize]| idx.iter().map(|&i| candidates[i].clone()).collect();
+    let layouts = Layouts {
+        chosen: pick(&advice.chosen),
+        paper: pick(&paper),
+        paper_predicted: predicted_max(&cand_p, &paper, &work_p, &model),
     };
-    let paper_predicted = predicted(&paper);
-    let chosen_holes: Vec<Hole> = advice
-        .chosen
-        .iter()
-        .map(|&i| candidates[i].clone())
-        .collect();
-    let paper_holes: Vec<Hole> = paper.iter().map(|&i| candidates[i].clone()).collect();
-
-    // The simulation.
-    let (mut t_chosen, mut t_paper, mut t_random) =
-        (Tally::default(), Tally::default(), Tally::default());
-    let mut random_predicted = Vec::new();
-    for trial in 0..a.trials {
-        let seed = study::trial_seed(a.seed, trial);
-        let mut truth = truth_for(&cell, seed)?;
-        let (station, mut rng) = calibrated(&setup, &truth, trial, seed)?;
-        truth.reenter(&mut rng);
-        let pick: Vec<usize> = sample(&mut rng, candidates.len(), a.k).into_vec();
-        random_predicted.push(predicted(&pick));
-        let random_holes: Vec<Hole> = pick.iter().map(|&i| candidates[i].clone()).collect();
-        setup.reference_holes.clear();
-        t_chosen.add(simulate(
-            &truth,
-            &setup,
-            &station,
-            &chosen_holes,
-            trial,
-            &mut rng,
-        )?);
-        t_paper.add(simulate(
-            &truth,
-            &setup,
-            &station,
-            &paper_holes,
-            trial,
-            &mut rng,
-        )?);
-        t_random.add(simulate(
-            &truth,
-            &setup,
-            &station,
-            &random_holes,
-            trial,
-            &mut rng,
-        )?);
-    }
-    random_predicted.sort_by(f64::total_cmp);
-    let random_pred_median = random_predicted[random_predicted.len() / 2];
-
+    let sim = simulate_trials(&a, &mut setup, &candidates, &layouts, |idx| {
+        predicted_max(&cand_p, idx, &work_p, &model)
+    })?;
     let map = advisor::error_map(
         &advice.chosen.iter().map(|&i| cand_p[i]).collect::<Vec<_>>(),
         &work_p,
@@ -353,8 +270,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     )
     .context("the chosen holes determine no fit")?;
     std::fs::create_dir_all(&a.out)?;
-    let marked: Vec<(String, Vector3<f64>)> =
-        chosen_holes.iter().map(|h| (h.name.clone(), h.p)).collect();
+    let marked: Vec<(String, Vector3<f64>)> = layouts
+        .chosen
+        .iter()
+        .map(|h| (h.name.clone(), h.p))
+        .collect();
     let svg = advisor::error_map_svg(
         &format!(
             "Predicted 95 % error over the work holes, {} chosen reference holes",
@@ -366,103 +286,258 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     );
     let svg_path = a.out.join("advise_map.svg");
     write_atomic(&svg_path, svg.as_bytes())?;
-    let names = |h: &[Hole]| h.iter().map(|h| h.name.clone()).collect::<Vec<_>>();
-    let vs_paper = paired(&t_chosen.maxes, &t_paper.maxes);
-    let vs_random = paired(&t_chosen.maxes, &t_random.maxes);
-    let search = match advice.search {
-        advisor::Search::Exhaustive => "exhaustive",
-        advisor::Search::GreedyExchange => "greedy+exchange",
+    let report = Report {
+        a: &a,
+        candidates: &candidates,
+        unreachable: &unreachable,
+        work_holes: &work_holes,
+        advice: &advice,
+        model: &model,
+        layouts: &layouts,
+        sim: &sim,
+        svg_path: &svg_path,
     };
     if a.json {
-        let v = json!({
-            "chosen": names(&chosen_holes),
+        println!("{}", serde_json::to_string_pretty(&report.json())?);
+    } else {
+        report.print_text(&work_p, &map, &marked);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The candidates whose scan pose the nominal arm reaches in the home configuration
+/// (planned with the first simulated station), and the others.
+fn reachable(setup: &Setup, station0: &Station, all: Vec<Hole>) -> (Vec<Hole>, Vec<Hole>) {
+    let standoff = setup.cell.compensation.scan_standoff_mm;
+    all.into_iter().partition(|h| {
+        scan_pose(h, &setup.arm.roll, standoff)
+            .ok()
+            .and_then(|t| {
+                reach(
+                    &setup.arm.robot,
+                    &setup.arm.tool,
+                    &(station0.product_in_base * t),
+                    &setup.arm.home,
+                    &h.name,
+                )
+                .ok()
+            })
+            .is_some()
+    })
+}
+
+/// The advisor's error model: isotropic `--sigma-mm`, or the positioning covariance of the
+/// first simulated station's validation plus the scanner's noise.
+fn error_model(
+    sigma_mm: Option<f64>,
+    cell: &Cell,
+    station0: &Station,
+) -> anyhow::Result<ErrorModel> {
+    if let Some(s) = sigma_mm {
+        if !(s.is_finite() && s > 0.0) {
+            bail!("--sigma-mm must be a finite number > 0, got {s}");
+        }
+        return Ok(ErrorModel::isotropic(s, s));
+    }
+    let nominal: Vec<Vector3<f64>> = station0.validation.iter().map(|h| h.p).collect();
+    let measured: Vec<Vector3<f64>> = nominal
+        .iter()
+        .zip(&station0.calibration_errors)
+        .map(|(p, e)| p + e)
+        .collect();
+    let (positioning, _) = advisor::positioning_covariance(&nominal, &measured)
+        .context("the simulated calibration's validation gives no positioning covariance")?;
+    Ok(ErrorModel {
+        reference_sigma_mm: (positioning.trace() / 3.0 + cell.scanner.sigma_mm.powi(2)).sqrt(),
+        positioning,
+    })
+}
+
+/// The predicted worst-case 95 % error over the work holes of the candidates `idx`.
+fn predicted_max(
+    cand_p: &[Vector3<f64>],
+    idx: &[usize],
+    work_p: &[Vector3<f64>],
+    model: &ErrorModel,
+) -> f64 {
+    let refs: Vec<Vector3<f64>> = idx.iter().map(|&i| cand_p[i]).collect();
+    advisor::worst_case(&refs, work_p, model).map_or(f64::INFINITY, |w| w.0)
+}
+
+/// The advised and the paper-like reference holes.
+struct Layouts {
+    chosen: Vec<Hole>,
+    paper: Vec<Hole>,
+    paper_predicted: f64,
+}
+
+/// What the simulated re-entries gave for each layout.
+struct Simulated {
+    chosen: Tally,
+    paper: Tally,
+    random: Tally,
+    random_pred_median: f64,
+    random_count: usize,
+}
+
+/// `--trials` simulated stations, each re-entered and compensated with the chosen, the
+/// paper-like and a random layout (`predicted` gives a random layout's prediction).
+fn simulate_trials(
+    a: &Args,
+    setup: &mut Setup,
+    candidates: &[Hole],
+    layouts: &Layouts,
+    predicted: impl Fn(&[usize]) -> f64,
+) -> anyhow::Result<Simulated> {
+    let (mut t_chosen, mut t_paper, mut t_random) =
+        (Tally::default(), Tally::default(), Tally::default());
+    let mut random_predicted = Vec::new();
+    for trial in 0..a.trials {
+        let seed = study::trial_seed(a.seed, trial);
+        let mut truth = truth_for(&setup.cell, seed)?;
+        let (station, mut rng) = calibrated(setup, &truth, trial, seed)?;
+        truth.reenter(&mut rng);
+        let pick: Vec<usize> = sample(&mut rng, candidates.len(), a.k).into_vec();
+        random_predicted.push(predicted(&pick));
+        let random_holes: Vec<Hole> = pick.iter().map(|&i| candidates[i].clone()).collect();
+        setup.reference_holes.clear();
+        for (t, holes) in [
+            (&mut t_chosen, &layouts.chosen),
+            (&mut t_paper, &layouts.paper),
+            (&mut t_random, &random_holes),
+        ] {
+            t.add(simulate(&truth, setup, &station, holes, trial, &mut rng)?);
+        }
+    }
+    random_predicted.sort_by(f64::total_cmp);
+    Ok(Simulated {
+        chosen: t_chosen,
+        paper: t_paper,
+        random: t_random,
+        random_pred_median: random_predicted[random_predicted.len() / 2],
+        random_count: random_predicted.len(),
+    })
+}
+
+/// Everything `advise-holes` prints.
+struct Report<'a> {
+    a: &'a Args,
+    candidates: &'a [Hole],
+    unreachable: &'a [Hole],
+    work_holes: &'a [Hole],
+    advice: &'a advisor::Advice,
+    model: &'a ErrorModel,
+    layouts: &'a Layouts,
+    sim: &'a Simulated,
+    svg_path: &'a std::path::Path,
+}
+
+fn names(h: &[Hole]) -> Vec<String> {
+    h.iter().map(|h| h.name.clone()).collect()
+}
+
+impl Report<'_> {
+    fn search(&self) -> &'static str {
+        match self.advice.search {
+            advisor::Search::Exhaustive => "exhaustive",
+            advisor::Search::GreedyExchange => "greedy+exchange",
+        }
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let (advice, l, sim) = (self.advice, self.layouts, self.sim);
+        let (t_chosen, t_paper, t_random) = (&sim.chosen, &sim.paper, &sim.random);
+        let vs_paper = paired(&t_chosen.maxes, &t_paper.maxes);
+        let vs_random = paired(&t_chosen.maxes, &t_random.maxes);
+        json!({
+            "chosen": names(&l.chosen),
             "predicted_max_error_mm": advice.predicted_max_error_mm,
             "chosen_max_error_mm": t_chosen.mean_max(),
             "random_max_error_mm": t_random.mean_max(),
             "paper_like_max_error_mm": t_paper.mean_max(),
-            "paper_like": names(&paper_holes),
-            "paper_like_predicted_max_error_mm": paper_predicted,
-            "random_predicted_max_error_mm_median": random_pred_median,
-            "greedy": advice.greedy.iter().map(|&i| candidates[i].name.clone()).collect::<Vec<_>>(),
+            "paper_like": names(&l.paper),
+            "paper_like_predicted_max_error_mm": l.paper_predicted,
+            "random_predicted_max_error_mm_median": sim.random_pred_median,
+            "greedy": advice.greedy.iter().map(|&i| self.candidates[i].name.clone()).collect::<Vec<_>>(),
             "greedy_predicted_max_error_mm": advice.greedy_max_error_mm,
             "exchanges": advice.exchanges,
-            "search": search,
-            "reference_sigma_mm": model.reference_sigma_mm,
-            "candidates": candidates.len(),
-            "unreachable": names(&unreachable),
-            "trials": a.trials,
+            "search": self.search(),
+            "reference_sigma_mm": self.model.reference_sigma_mm,
+            "candidates": self.candidates.len(),
+            "unreachable": names(self.unreachable),
+            "trials": self.a.trials,
             "refused": {"chosen": t_chosen.refused, "paper_like": t_paper.refused, "random": t_random.refused},
             "mean_error_mm": {"chosen": t_chosen.mean_mean(), "paper_like": t_paper.mean_mean(), "random": t_random.mean_mean()},
-            "map_svg": svg_path.display().to_string(),
+            "map_svg": self.svg_path.display().to_string(),
             "max_error_se_mm": {"chosen": t_chosen.se_max(), "paper_like": t_paper.se_max(), "random": t_random.se_max()},
             "chosen_minus_paper_like_max_mm": {"mean": vs_paper.0, "se": vs_paper.1},
             "chosen_minus_random_max_mm": {"mean": vs_random.0, "se": vs_random.1},
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
-        return Ok(ExitCode::SUCCESS);
+        })
     }
-    println!(
-        "{} reference holes among {} candidates for {} work holes ({search}; σ = {:.3} mm per coordinate):",
-        a.k,
-        candidates.len(),
-        work_holes.len(),
-        model.reference_sigma_mm
-    );
-    println!("  chosen:     {}", names(&chosen_holes).join(", "));
-    println!(
-        "  greedy:     {} (predicted {:.4} mm; {} exchange(s) after it)",
-        advice
-            .greedy
-            .iter()
-            .map(|&i| candidates[i].name.as_str())
-            .collect::<Vec<_>>()
-            .join(", "),
-        advice.greedy_max_error_mm,
-        advice.exchanges
-    );
-    println!("  paper-like: {}", names(&paper_holes).join(", "));
-    println!("predicted worst-case 95 % error over the work holes (Σ_r + TRE):");
-    println!(
-        "  chosen {:.4} mm (at {}), paper-like {:.4} mm, random (median of {}) {:.4} mm",
-        advice.predicted_max_error_mm,
-        work_holes[advice.worst_work_hole].name,
-        paper_predicted,
-        random_predicted.len(),
-        random_pred_median
-    );
-    println!("predicted 95 % error map (largest per cell, mm; * = a chosen hole):");
-    print!(
-        "{}",
-        text_map(
-            &work_p,
-            &map,
-            &marked.iter().map(|m| m.1).collect::<Vec<_>>()
-        )
-    );
-    println!(
-        "simulation, {} re-entries (each a new simulated station), largest true drilling error over the {} work holes, mean over re-entries:",
-        a.trials,
-        work_holes.len()
-    );
-    for (name, t) in [
-        ("chosen", &t_chosen),
-        ("paper-like", &t_paper),
-        ("random", &t_random),
-    ] {
+
+    fn print_text(&self, work_p: &[Vector3<f64>], map: &[f64], marked: &[(String, Vector3<f64>)]) {
+        let (a, advice, l, sim) = (self.a, self.advice, self.layouts, self.sim);
         println!(
-            "  {name:<11} max {:.4} ± {:.4} mm (standard error)   mean {:.4} mm   refused {}",
-            t.mean_max(),
-            t.se_max(),
-            t.mean_mean(),
-            t.refused
+            "{} reference holes among {} candidates for {} work holes ({}; σ = {:.3} mm per coordinate):",
+            a.k,
+            self.candidates.len(),
+            self.work_holes.len(),
+            self.search(),
+            self.model.reference_sigma_mm
         );
+        println!("  chosen:     {}", names(&l.chosen).join(", "));
+        println!(
+            "  greedy:     {} (predicted {:.4} mm; {} exchange(s) after it)",
+            advice
+                .greedy
+                .iter()
+                .map(|&i| self.candidates[i].name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            advice.greedy_max_error_mm,
+            advice.exchanges
+        );
+        println!("  paper-like: {}", names(&l.paper).join(", "));
+        println!("predicted worst-case 95 % error over the work holes (Σ_r + TRE):");
+        println!(
+            "  chosen {:.4} mm (at {}), paper-like {:.4} mm, random (median of {}) {:.4} mm",
+            advice.predicted_max_error_mm,
+            self.work_holes[advice.worst_work_hole].name,
+            l.paper_predicted,
+            sim.random_count,
+            sim.random_pred_median
+        );
+        println!("predicted 95 % error map (largest per cell, mm; * = a chosen hole):");
+        print!(
+            "{}",
+            text_map(work_p, map, &marked.iter().map(|m| m.1).collect::<Vec<_>>())
+        );
+        println!(
+            "simulation, {} re-entries (each a new simulated station), largest true drilling error over the {} work holes, mean over re-entries:",
+            a.trials,
+            self.work_holes.len()
+        );
+        for (name, t) in [
+            ("chosen", &sim.chosen),
+            ("paper-like", &sim.paper),
+            ("random", &sim.random),
+        ] {
+            println!(
+                "  {name:<11} max {:.4} ± {:.4} mm (standard error)   mean {:.4} mm   refused {}",
+                t.mean_max(),
+                t.se_max(),
+                t.mean_mean(),
+                t.refused
+            );
+        }
+        let vs_paper = paired(&sim.chosen.maxes, &sim.paper.maxes);
+        let vs_random = paired(&sim.chosen.maxes, &sim.random.maxes);
+        println!(
+            "  chosen − paper-like: {:+.4} ± {:.4} mm; chosen − random: {:+.4} ± {:.4} mm (per-trial max, paired: mean ± standard error)",
+            vs_paper.0, vs_paper.1, vs_random.0, vs_random.1
+        );
+        println!("wrote {}", self.svg_path.display());
     }
-    println!(
-        "  chosen − paper-like: {:+.4} ± {:.4} mm; chosen − random: {:+.4} ± {:.4} mm (per-trial max, paired: mean ± standard error)",
-        vs_paper.0, vs_paper.1, vs_random.0, vs_random.1
-    );
-    println!("wrote {}", svg_path.display());
-    Ok(ExitCode::SUCCESS)
 }
 
 #[cfg(test)]
