@@ -8,7 +8,10 @@
 #![allow(clippy::field_reassign_with_default)]
 
 use krl::render::controller::{EKI_CHANNEL, EKI_PROGRAM, RSI_CONFIG_FILE, RSI_PROGRAM, eki_config};
-use krl::render::lint::check_files_with;
+use krl::render::lint::check_files;
+
+#[path = "support/load.rs"]
+mod load;
 use krl::render::rsi_context::{self, RsiContext};
 use krl::render::{KrlFile, render_controller_files, rsi_config, write_files};
 use protocols::Cartesian;
@@ -397,9 +400,21 @@ fn context_parser_refuses_what_it_cannot_model() {
 #[test]
 fn every_krl_file_passes_the_checker_and_refusals() -> R {
     let (cell, files) = files()?;
-    check_files_with(&files, &[&cell.krl.program])?;
+    check_files(&files)?;
+    let each = |files: &[KrlFile], linked: &[&str]| -> Result<(), String> {
+        for stem in [EKI_PROGRAM, RSI_PROGRAM] {
+            let set: Vec<KrlFile> = files
+                .iter()
+                .filter(|f| f.name.starts_with(&format!("{stem}.")))
+                .cloned()
+                .collect();
+            load::load(&set, linked)?;
+        }
+        Ok(())
+    };
+    each(&files, &[&cell.krl.program]).map_err(anyhow::Error::msg)?;
     // Without the drilling program the RSI program's call is unresolved.
-    assert!(krl::render::lint::check_files(&files).is_err_and(|e| e.reason.contains("drill")));
+    assert!(each(&files, &[]).is_err_and(|e| e.to_ascii_lowercase().contains("drill")));
     // RSI 3+ returns INT: an RSI 2 `DECL RSIERR` in the RSI program is refused.
     let mut rsi2 = files.clone();
     for f in rsi2.iter_mut().filter(|f| f.name == "reentry_rsi.src") {
@@ -407,7 +422,9 @@ fn every_krl_file_passes_the_checker_and_refusals() -> R {
         assert!(f.contents.contains("DECL RSIERR RET"), "{}", f.contents);
     }
     assert!(
-        check_files_with(&rsi2, &[&cell.krl.program]).is_err_and(|e| e.reason.contains("RSIERR"))
+        each(&rsi2, &[&cell.krl.program]).is_err_and(|e| e.contains("RSIERR")),
+        "{:?}",
+        each(&rsi2, &[&cell.krl.program])
     );
     for f in &files {
         assert!(

@@ -5,6 +5,9 @@
 #![allow(clippy::field_reassign_with_default)]
 
 use krl::render::lint::check_files;
+
+#[path = "support/load.rs"]
+mod load;
 use krl::render::{KrlFile, Mode, render_drilling, write_files};
 use nalgebra::{Unit, Vector3};
 use proptest::prelude::*;
@@ -344,8 +347,9 @@ fn refusals_name_the_cause() {
     assert!(files.is_ok_and(|f| f[0].contents.contains("Halle S?d")));
 }
 
-/// Replace the first occurrence of `from` in file `name` and expect the checker to refuse
-/// with a message containing `want`.
+/// Replace the first occurrence of `from` in file `name` and expect the formatting lint or
+/// the KRL loader (what `reentry krl` runs before writing) to refuse with a message
+/// containing `want`.
 fn broken(files: &[KrlFile], name: &str, from: &str, to: &str, want: &str) {
     let mut v = files.to_vec();
     let f = v.iter_mut().find(|f| f.name == name);
@@ -354,17 +358,21 @@ fn broken(files: &[KrlFile], name: &str, from: &str, to: &str, want: &str) {
     };
     assert!(f.contents.contains(from), "{name} lacks {from:?}");
     f.contents = f.contents.replacen(from, to, 1);
-    match check_files(&v) {
+    let verdict = check_files(&v)
+        .map_err(|e| e.to_string())
+        .and_then(|()| load::load(&v, &[]));
+    match verdict {
         Ok(()) => panic!("accepted {name} with {from:?} -> {to:?}"),
-        Err(e) => assert!(e.to_string().contains(want), "{from:?} -> {to:?}: {e}"),
+        Err(e) => assert!(e.contains(want), "{from:?} -> {to:?}: {e}"),
     }
 }
 
 #[test]
-fn checker_refuses_broken_files() -> R {
+fn lint_and_loader_refuse_broken_files() -> R {
     let (cell, holes, pb) = small()?;
     let files = render_drilling(&cell, &holes, &pb, Mode::Base)?;
     check_files(&files)?;
+    load::load(&files, &[]).map_err(anyhow::Error::msg)?;
     let m = "drill_m001.src";
     let d = "drill_m001.dat";
     broken(&files, m, "LIN XP_H_001\r\n", "LIN XP_H_001\n", "bare LF");
@@ -395,27 +403,15 @@ fn checker_refuses_broken_files() -> R {
         "routine `DRILL_CYC`",
     );
     broken(&files, m, ";ENDFOLD\r\n", "", "FOLD");
-    broken(&files, m, "ENDIF\r\n", "", "If block not closed");
-    broken(
-        &files,
-        m,
-        "\r\nEND\r\n",
-        "\r\n",
-        "`DEF` inside routine `drill_m001`",
-    );
-    broken(
-        &files,
-        d,
-        "\r\nENDDAT\r\n",
-        "\r\n",
-        "missing DEFDAT ... ENDDAT",
-    );
+    broken(&files, m, "ENDIF\r\n", "", "ENDIF missing before `END`");
+    broken(&files, m, "\r\nEND\r\n", "\r\n", "unexpected `DEF`");
+    broken(&files, d, "\r\nENDDAT\r\n", "\r\n", "ENDDAT missing");
     broken(
         &files,
         m,
         "WAIT SEC 0",
         "WAIT SEC 0\r\nDECL INT I",
-        "declaration after a statement",
+        "declaration after the first statement",
     );
     broken(
         &files,
@@ -427,7 +423,7 @@ fn checker_refuses_broken_files() -> R {
     broken(&files, d, ",C ", ",C -0.000,Q ", "negative zero");
     broken(&files, d, "X ", "X 1.0E3,Q ", "exponent");
     broken(&files, d, "X ", "X 1.25,Q ", "three decimals");
-    broken(&files, d, ",C ", ",Q ", "fields X Y Z A B C");
+    broken(&files, d, ",C ", ",Q ", "FRAME has no component `Q`");
     broken(
         &files,
         d,
@@ -454,14 +450,14 @@ fn checker_refuses_broken_files() -> R {
         d,
         "ENDDAT",
         "LIN XA_H_001\r\nENDDAT",
-        "only declarations",
+        "expected an expression, found `LIN`",
     );
     broken(
         &files,
         "drill.dat",
         "A6 0.000}",
         "A6 0.000,E1 0.000}",
-        "fields A1 A2",
+        "AXIS has no component `E1`",
     );
     let dup = [files[2].clone(), files[2].clone()];
     assert!(check_files(&dup).is_err_and(|e| e.reason.contains("same module name")));

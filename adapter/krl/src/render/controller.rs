@@ -478,8 +478,9 @@ pub fn render_controller_files(cell: &Cell, adapter_ip: Option<&str>) -> Result<
         )?,
     ];
     files.extend(context_files(&context));
-    // The RSI program calls the drilling program, which lives in its own files.
-    super::lint::check_files_with(&files, &[program]).map_err(|e| KrlError::Invalid {
+    // The formatting rules; the KRL loader (names, types, calls: the RSI program calls
+    // the drilling program, which lives in its own files) runs where the files are written.
+    super::lint::check_files(&files).map_err(|e| KrlError::Invalid {
         file: e.file.clone(),
         reason: e.to_string(),
     })?;

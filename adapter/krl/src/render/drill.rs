@@ -146,8 +146,9 @@ pub fn set_base_program(program: &str) -> String {
 /// holes stay in {P}; in mode `points` it is baked into every coordinate.
 ///
 /// The rules are enforced while rendering (identifiers, numbers, ASCII, CRLF); the
-/// independent [`super::lint::check_files`] verifies the result (the tests run it on every
-/// rendered program; `reentry krl` runs it before writing).
+/// formatting lint [`super::lint::check_files`] and the KRL loader ([`crate::Program`],
+/// strict) verify the result (the tests run both on every rendered program; `reentry krl`
+/// runs both before writing).
 pub fn render_drilling(
     cell: &Cell,
     holes: &[Hole],
