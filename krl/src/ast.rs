@@ -206,9 +206,9 @@ pub struct MotionStmt {
     /// Target (end point).
     pub target: Expr,
     /// `CIRC`/`SCIRC` auxiliary point.
-    pub aux: Option<Expr>,
+    pub aux: Option<Box<Expr>>,
     /// `CA` circular angle in degrees.
-    pub ca: Option<Expr>,
+    pub ca: Option<Box<Expr>>,
     /// Relative motion and its coordinate system.
     pub rel: Option<RelFrame>,
     /// Approximation flag.
@@ -240,24 +240,31 @@ pub struct Stmt {
 }
 
 /// What a statement does.
+///
+/// The expressions of the rarer, larger statements are boxed so that a statement stays
+/// 72 bytes (it was 248: a program of 400 000 motions kept 100 MB of statements).
 #[derive(Debug, Clone, PartialEq)]
 pub enum StmtKind {
     /// `target = value`.
-    Assign(Expr, Expr),
+    Assign(Box<Expr>, Box<Expr>),
     /// `name(args)` as a statement.
     Call(String, Vec<Expr>),
     /// `IF c THEN ... ELSE ... ENDIF`.
-    If(Expr, Vec<Stmt>, Vec<Stmt>),
+    If(Box<Expr>, Vec<Stmt>, Vec<Stmt>),
     /// `SWITCH e CASE ... DEFAULT ... ENDSWITCH`.
-    Switch(Expr, Vec<(Vec<Expr>, Vec<Stmt>, u32)>, Option<Vec<Stmt>>),
+    Switch(
+        Box<Expr>,
+        Vec<(Vec<Expr>, Vec<Stmt>, u32)>,
+        Option<Vec<Stmt>>,
+    ),
     /// `FOR v = a TO b [STEP s] ... ENDFOR`.
-    For(String, Expr, Expr, Option<Expr>, Vec<Stmt>),
+    For(String, Box<Expr>, Box<Expr>, Option<Box<Expr>>, Vec<Stmt>),
     /// `LOOP ... ENDLOOP`.
     Loop(Vec<Stmt>),
     /// `WHILE c ... ENDWHILE`.
-    While(Expr, Vec<Stmt>),
+    While(Box<Expr>, Vec<Stmt>),
     /// `REPEAT ... UNTIL c`.
-    Repeat(Vec<Stmt>, Expr),
+    Repeat(Vec<Stmt>, Box<Expr>),
     /// `EXIT`.
     Exit,
     /// `WAIT FOR c`.
@@ -282,7 +289,7 @@ pub enum StmtKind {
     /// `GOTO NAME`.
     Goto(String),
     /// `TRIGGER WHEN ...`.
-    Trigger(TriggerStmt),
+    Trigger(Box<TriggerStmt>),
     /// `ON_ERROR_PROCEED`: the next statement's run-time error does not stop the program.
     OnErrorProceed,
     /// `CONFIRM n`: acknowledge a message.
@@ -290,9 +297,9 @@ pub enum StmtKind {
     /// `RESUME`: end the interrupt routine and the routines down to the declaring level.
     Resume,
     /// `INTERRUPT DECL n WHEN c DO call` (global or not).
-    InterruptDecl(Expr, Expr, String, Vec<Expr>),
+    InterruptDecl(Box<Expr>, Box<Expr>, String, Vec<Expr>),
     /// `INTERRUPT ON|OFF|ENABLE|DISABLE [n]`.
-    InterruptCtl(String, Option<Expr>),
+    InterruptCtl(String, Option<Box<Expr>>),
 }
 
 /// Unary operators.

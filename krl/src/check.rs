@@ -383,7 +383,12 @@ impl Program {
             // KRL files are ASCII/Latin-1; keep bytes above 127 as Latin-1 characters. A
             // UTF-8 byte order mark is not text.
             let text = text.strip_prefix(b"\xef\xbb\xbf").unwrap_or(&text);
-            let text: String = text.iter().map(|b| *b as char).collect();
+            // ASCII (every generated file) is the same text as UTF-8: no per-character copy.
+            let text: String = if text.is_ascii() {
+                String::from_utf8_lossy(text).into_owned()
+            } else {
+                text.iter().map(|b| *b as char).collect()
+            };
             sources.push(Source { name, text });
         }
         Self::load_with_options(&sources, &kuka_externals(), opts)
@@ -406,7 +411,46 @@ impl Program {
         externals: &[Signature],
         opts: LoadOptions,
     ) -> Result<Program> {
+        let texts: Vec<(&str, &str)> = sources
+            .iter()
+            .map(|s| (s.name.as_str(), s.text.as_str()))
+            .collect();
+        Self::load_texts(&texts, externals, opts)
+    }
+
+    /// [`Program::load_with_options`] with borrowed sources: `(file name, text)` pairs
+    /// (a caller holding the texts need not copy them into [`Source`]s). The files are
+    /// parsed in parallel (rayon's pool), then checked in the order given: the error is
+    /// the first one of that order, as when parsing one after the other.
+    pub fn load_texts(
+        sources: &[(&str, &str)],
+        externals: &[Signature],
+        opts: LoadOptions,
+    ) -> Result<Program> {
+        Ok(Self::build_texts(sources, externals, opts, true)?.finish())
+    }
+
+    /// Check `sources` as [`Program::load_texts`] loads them (the same errors, the same
+    /// warnings, returned) without keeping the checked routines: each routine's
+    /// executable form is dropped once it is checked, so checking a 100 000-hole program
+    /// set does not hold every statement twice (syntax tree and executable form).
+    pub fn check_texts(
+        sources: &[(&str, &str)],
+        externals: &[Signature],
+        opts: LoadOptions,
+    ) -> Result<Vec<Error>> {
+        Ok(Self::build_texts(sources, externals, opts, false)?.warnings)
+    }
+
+    fn build_texts(
+        sources: &[(&str, &str)],
+        externals: &[Signature],
+        opts: LoadOptions,
+        keep_bodies: bool,
+    ) -> Result<Builder> {
+        use rayon::prelude::*;
         let mut b = Builder::new();
+        b.keep_bodies = keep_bodies;
         b.strict = opts.strict;
         b.externals(externals)?;
         let sys_file: Arc<str> = Arc::from("$system.dat");
@@ -418,8 +462,8 @@ impl Program {
         }];
         let user_modules: Vec<String> = sources
             .iter()
-            .filter_map(|s| {
-                Path::new(&s.name)
+            .filter_map(|(name, _)| {
+                Path::new(name)
                     .file_stem()
                     .map(|f| f.to_string_lossy().to_ascii_uppercase())
             })
@@ -437,9 +481,22 @@ impl Program {
                 ast,
             });
         }
-        for s in sources {
-            let file: Arc<str> = Arc::from(s.name.as_str());
-            let base = Path::new(&s.name)
+        // Parsing needs nothing but the file's text; largest files first, so that the
+        // two cores finish together.
+        let mut order: Vec<usize> = (0..sources.len()).collect();
+        order.sort_by_key(|&i| std::cmp::Reverse(sources[i].1.len()));
+        let mut asts: Vec<(usize, Arc<str>, Result<ast::File>)> = order
+            .par_iter()
+            .map(|&i| {
+                let (name, text) = sources[i];
+                let file: Arc<str> = Arc::from(name);
+                let ast = parse(&file, text);
+                (i, file, ast)
+            })
+            .collect();
+        asts.sort_unstable_by_key(|(i, ..)| *i);
+        for (s, (_, file, ast)) in sources.iter().zip(asts) {
+            let base = Path::new(s.0)
                 .file_name()
                 .map(|f| f.to_string_lossy().to_string())
                 .unwrap_or_default();
@@ -447,7 +504,7 @@ impl Program {
                 Some((a, e)) => (a.to_ascii_uppercase(), e.to_ascii_lowercase()),
                 None => (base.to_ascii_uppercase(), String::new()),
             };
-            let ast = parse(&file, &s.text)?;
+            let ast = ast?;
             match ext.as_str() {
                 "src" if ast.data.is_some() => {
                     return Err(Error::new(
@@ -487,7 +544,7 @@ impl Program {
             parsed.push(Parsed { file, module, ast });
         }
         b.build(&parsed)?;
-        Ok(b.finish())
+        Ok(b)
     }
 
     /// The names of the routines callable from outside their module (main routines of
@@ -596,6 +653,8 @@ struct Builder {
     system_globals: HashSet<String>,
     /// Routine names declared `EXT`/`EXTFCT`.
     ext_names: HashSet<String>,
+    /// Keep the checked routines (`false`: [`Program::check_texts`], check only).
+    keep_bodies: bool,
 }
 
 fn check_name(file: &Arc<str>, line: u32, name: &str) -> Result<()> {
@@ -640,6 +699,7 @@ impl Builder {
             redeclared: HashSet::new(),
             system_globals: HashSet::new(),
             ext_names: HashSet::new(),
+            keep_bodies: true,
         }
     }
 
@@ -1139,17 +1199,27 @@ impl Builder {
             }
         }
         self.routines = (0..self.sigs.len()).map(|_| None).collect();
-        // 4. Bodies.
-        let mut id = 0;
-        for p in parsed {
-            for r in &p.ast.routines {
-                let c = self.checker();
+        // 4. Bodies: each routine on its own (rayon's pool), against the names and
+        // signatures above; the first error and the warnings in the order of the files.
+        use rayon::prelude::*;
+        let jobs: Vec<(&Parsed, &ast::Routine)> = parsed
+            .iter()
+            .flat_map(|p| p.ast.routines.iter().map(move |r| (p, r)))
+            .collect();
+        let this = &*self;
+        let done: Vec<Result<(Option<ir::Routine>, Vec<Error>)>> = jobs
+            .par_iter()
+            .enumerate()
+            .map(|(id, (p, r))| {
+                let c = this.checker();
                 let ir = c.routine(p.module, &p.file, r, &c.sigs[id])?;
-                let w = c.warnings.take();
-                self.routines[id] = Some(ir);
-                self.warnings.extend(w);
-                id += 1;
-            }
+                Ok((this.keep_bodies.then_some(ir), c.warnings.take()))
+            })
+            .collect();
+        for (id, d) in done.into_iter().enumerate() {
+            let (ir, w) = d?;
+            self.routines[id] = ir;
+            self.warnings.extend(w);
         }
         Ok(())
     }

@@ -65,7 +65,10 @@ pub fn lex(file: &Arc<str>, text: &str) -> Result<Vec<Token>> {
     // A UTF-8 byte order mark (editors on the controller's Windows write one) is not text.
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let b = text.as_bytes();
-    let mut out: Vec<Token> = Vec::with_capacity(text.len() / 4);
+    // A data list line of aggregates has a token per 2.5-3 characters (`{X 3497.394,Y
+    // -444.100,...}`): room for one per 2 up front, so the list is never copied to grow
+    // (capacity not written to is not touched, so the estimate costs no memory).
+    let mut out: Vec<Token> = Vec::with_capacity(text.len() / 2 + 2);
     let mut i = 0usize;
     let mut line = 1u32;
     let mut at_line_start = true;

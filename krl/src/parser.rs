@@ -108,7 +108,20 @@ pub const KEYWORDS: &[&str] = &[
 ];
 
 /// Is `s` (upper-case) a reserved word?
+///
+/// Most identifiers of a generated program are longer than any keyword (`XA_H000001`,
+/// `DRILL_CYCLE`) or differ in the first byte, so the length and first byte are looked at
+/// before any string comparison (a binary search of the list compared strings for every
+/// identifier: ≈ 7 % of loading the 100 000-hole set, `docs/performance.md`).
 pub fn is_keyword(s: &str) -> bool {
+    let b = s.as_bytes();
+    if !(2..=10).contains(&b.len()) || !b[0].is_ascii_uppercase() {
+        return false;
+    }
+    // First letters of the keywords: no keyword starts with J, K, M, Q, V, X, Y or Z.
+    if matches!(b[0], b'J' | b'K' | b'M' | b'Q' | b'V' | b'X' | b'Y' | b'Z') {
+        return false;
+    }
     KEYWORDS.binary_search(&s).is_ok()
 }
 
@@ -149,17 +162,18 @@ pub fn parse_expr(file: &Arc<str>, text: &str) -> Result<Expr> {
 }
 
 impl<'a> Parser<'a> {
-    fn peek(&self) -> &Tok {
+    fn peek(&self) -> &'a Tok {
         &self.toks[self.pos.min(self.toks.len() - 1)].tok
     }
-    fn peek_at(&self, k: usize) -> &Tok {
+    fn peek_at(&self, k: usize) -> &'a Tok {
         &self.toks[(self.pos + k).min(self.toks.len() - 1)].tok
     }
     fn line(&self) -> u32 {
         self.toks[self.pos.min(self.toks.len() - 1)].line
     }
-    fn bump(&mut self) -> Tok {
-        let t = self.peek().clone();
+    /// The current token (borrowed from the token list, not copied) and advance.
+    fn bump(&mut self) -> &'a Tok {
+        let t = self.peek();
         if self.pos < self.toks.len() - 1 {
             self.pos += 1;
         }
@@ -390,7 +404,7 @@ impl<'a> Parser<'a> {
         self.bump();
         self.expect_punct("[")?;
         let n = match self.bump() {
-            Tok::Int(n) if n >= 1 => n,
+            Tok::Int(n) if *n >= 1 => *n,
             _ => {
                 self.pos -= 1;
                 return Err(self.unexpected("a signal number"));
@@ -465,7 +479,7 @@ impl<'a> Parser<'a> {
         }
         loop {
             match self.bump() {
-                Tok::Int(n) if n > 0 => dims.push(n as usize),
+                Tok::Int(n) if *n > 0 => dims.push(*n as usize),
                 _ => {
                     self.pos -= 1;
                     return Err(self.unexpected("a positive array size"));
@@ -639,14 +653,14 @@ impl<'a> Parser<'a> {
 
     fn stmt(&mut self, ends: &[&str]) -> Result<Stmt> {
         let line = self.line();
-        let kw = match self.peek() {
-            Tok::Ident(s) => s.clone(),
-            _ => String::new(),
+        let kw: &'a str = match self.peek() {
+            Tok::Ident(s) => s.as_str(),
+            _ => "",
         };
-        let kind = if let Some(k) = self.stmt_extended(&kw)? {
+        let kind = if let Some(k) = self.stmt_extended(kw)? {
             k
         } else {
-            match kw.as_str() {
+            match kw {
                 "IF" => {
                     self.bump();
                     let c = self.expr()?;
@@ -660,7 +674,7 @@ impl<'a> Parser<'a> {
                         vec![]
                     };
                     self.expect_kw("ENDIF")?;
-                    StmtKind::If(c, t, e)
+                    StmtKind::If(Box::new(c), t, e)
                 }
                 "SWITCH" => {
                     self.bump();
@@ -702,7 +716,7 @@ impl<'a> Parser<'a> {
                             "SWITCH without CASE",
                         ));
                     }
-                    StmtKind::Switch(e, cases, default)
+                    StmtKind::Switch(Box::new(e), cases, default)
                 }
                 "FOR" => {
                     self.bump();
@@ -719,7 +733,7 @@ impl<'a> Parser<'a> {
                     self.end_of_line()?;
                     let body = self.block(&["ENDFOR"])?;
                     self.expect_kw("ENDFOR")?;
-                    StmtKind::For(v, a, b, s, body)
+                    StmtKind::For(v, Box::new(a), Box::new(b), s.map(Box::new), body)
                 }
                 "LOOP" => {
                     self.bump();
@@ -734,7 +748,7 @@ impl<'a> Parser<'a> {
                     self.end_of_line()?;
                     let body = self.block(&["ENDWHILE"])?;
                     self.expect_kw("ENDWHILE")?;
-                    StmtKind::While(c, body)
+                    StmtKind::While(Box::new(c), body)
                 }
                 "REPEAT" => {
                     self.bump();
@@ -742,7 +756,7 @@ impl<'a> Parser<'a> {
                     let body = self.block(&["UNTIL"])?;
                     self.expect_kw("UNTIL")?;
                     let c = self.expr()?;
-                    StmtKind::Repeat(body, c)
+                    StmtKind::Repeat(body, Box::new(c))
                 }
                 "EXIT" => {
                     self.bump();
@@ -785,7 +799,7 @@ impl<'a> Parser<'a> {
                         let name = self.ident("a routine name")?;
                         self.expect_punct("(")?;
                         let args = self.args()?;
-                        StmtKind::InterruptDecl(n, c, name, args)
+                        StmtKind::InterruptDecl(Box::new(n), Box::new(c), name, args)
                     } else {
                         let what = match self.peek() {
                             Tok::Ident(s)
@@ -801,7 +815,7 @@ impl<'a> Parser<'a> {
                         } else {
                             Some(self.expr()?)
                         };
-                        StmtKind::InterruptCtl(what, n)
+                        StmtKind::InterruptCtl(what, n.map(Box::new))
                     }
                 }
                 k if UNSUPPORTED.contains(&k) => {
@@ -856,7 +870,7 @@ impl<'a> Parser<'a> {
                     let target = self.postfix()?;
                     if self.eat_punct("=") {
                         let v = self.expr()?;
-                        StmtKind::Assign(target, v)
+                        StmtKind::Assign(Box::new(target), Box::new(v))
                     } else if let ExprKind::Call(n, a) = target.kind {
                         StmtKind::Call(n, a)
                     } else {
@@ -872,11 +886,10 @@ impl<'a> Parser<'a> {
     /// Motions, spline blocks, jumps, triggers and error handling statements; `None`:
     /// not one of them.
     fn stmt_extended(&mut self, kw: &str) -> Result<Option<StmtKind>> {
-        let kw = kw.to_string();
-        Ok(Some(match kw.as_str() {
+        Ok(Some(match kw {
             "PTP" | "LIN" | "SPTP" | "SLIN" | "CIRC" | "SCIRC" | "SPL" | "PTP_REL" | "LIN_REL" => {
                 self.bump();
-                StmtKind::Motion(Box::new(self.motion(&kw)?))
+                StmtKind::Motion(Box::new(self.motion(kw)?))
             }
             "SPLINE" | "PTP_SPLINE" => {
                 self.bump();
@@ -905,7 +918,7 @@ impl<'a> Parser<'a> {
             }
             "TRIGGER" => {
                 self.bump();
-                StmtKind::Trigger(self.trigger()?)
+                StmtKind::Trigger(Box::new(self.trigger()?))
             }
             "ON_ERROR_PROCEED" if !matches!(self.peek_at(1), Tok::Punct(_)) => {
                 self.bump();
@@ -920,7 +933,7 @@ impl<'a> Parser<'a> {
                 && matches!(self.peek_at(1), Tok::Punct(":"))
                 && matches!(self.peek_at(2), Tok::Newline | Tok::Eof) =>
             {
-                let name = kw.clone();
+                let name = kw.to_string();
                 self.pos += 2;
                 StmtKind::Label(name)
             }
@@ -962,7 +975,7 @@ impl<'a> Parser<'a> {
         let aux = if circ {
             let a = self.expr()?;
             self.expect_punct(",")?;
-            Some(a)
+            Some(Box::new(a))
         } else {
             None
         };
@@ -971,7 +984,7 @@ impl<'a> Parser<'a> {
             if !self.eat_kw("CA") {
                 return Err(self.unexpected("CA after the CIRC target"));
             }
-            Some(self.expr()?)
+            Some(Box::new(self.expr()?))
         } else {
             None
         };
@@ -1073,7 +1086,7 @@ impl<'a> Parser<'a> {
         let line = self.line();
         let target = self.postfix()?;
         let kind = if self.eat_punct("=") {
-            StmtKind::Assign(target, self.expr()?)
+            StmtKind::Assign(Box::new(target), Box::new(self.expr()?))
         } else if let ExprKind::Call(n, a) = target.kind {
             StmtKind::Call(n, a)
         } else {
@@ -1092,104 +1105,28 @@ impl<'a> Parser<'a> {
     }
 
     /// Expression, lowest priority first.
+    ///
+    /// Precedence climbing over the binary levels (comparisons, `OR`, `EXOR`, `AND`, `+ -`,
+    /// `* /`; all left-associative), each operand a [`Parser::unary`]: the same trees and
+    /// the same tokens consumed in the same order as one function per level, without
+    /// descending through every level for each operand.
     fn expr(&mut self) -> Result<Expr> {
-        let mut l = self.or()?;
-        loop {
-            let op = match self.peek() {
-                Tok::Punct("==") => BinOp::Eq,
-                Tok::Punct("<>") => BinOp::Ne,
-                Tok::Punct("<") => BinOp::Lt,
-                Tok::Punct("<=") => BinOp::Le,
-                Tok::Punct(">") => BinOp::Gt,
-                Tok::Punct(">=") => BinOp::Ge,
-                _ => return Ok(l),
-            };
-            let line = self.line();
-            self.bump();
-            let r = self.or()?;
-            l = bin(op, l, r, line);
-        }
+        self.binary(1)
     }
 
-    fn or(&mut self) -> Result<Expr> {
-        let mut l = self.exor()?;
-        loop {
-            let op = if self.is_kw("OR") {
-                BinOp::Or
-            } else if self.is_kw("B_OR") {
-                BinOp::BOr
-            } else {
-                return Ok(l);
-            };
-            let line = self.line();
-            self.bump();
-            let r = self.exor()?;
-            l = bin(op, l, r, line);
-        }
-    }
-
-    fn exor(&mut self) -> Result<Expr> {
-        let mut l = self.and()?;
-        loop {
-            let op = if self.is_kw("EXOR") {
-                BinOp::Exor
-            } else if self.is_kw("B_EXOR") {
-                BinOp::BExor
-            } else {
-                return Ok(l);
-            };
-            let line = self.line();
-            self.bump();
-            let r = self.and()?;
-            l = bin(op, l, r, line);
-        }
-    }
-
-    fn and(&mut self) -> Result<Expr> {
-        let mut l = self.add()?;
-        loop {
-            let op = if self.is_kw("AND") {
-                BinOp::And
-            } else if self.is_kw("B_AND") {
-                BinOp::BAnd
-            } else {
-                return Ok(l);
-            };
-            let line = self.line();
-            self.bump();
-            let r = self.add()?;
-            l = bin(op, l, r, line);
-        }
-    }
-
-    fn add(&mut self) -> Result<Expr> {
-        let mut l = self.mul()?;
-        loop {
-            let op = match self.peek() {
-                Tok::Punct("+") => BinOp::Add,
-                Tok::Punct("-") => BinOp::Sub,
-                _ => return Ok(l),
-            };
-            let line = self.line();
-            self.bump();
-            let r = self.mul()?;
-            l = bin(op, l, r, line);
-        }
-    }
-
-    fn mul(&mut self) -> Result<Expr> {
+    /// Operands joined by binary operators of priority `min` or higher.
+    fn binary(&mut self, min: u8) -> Result<Expr> {
         let mut l = self.unary()?;
-        loop {
-            let op = match self.peek() {
-                Tok::Punct("*") => BinOp::Mul,
-                Tok::Punct("/") => BinOp::Div,
-                _ => return Ok(l),
-            };
+        while let Some((op, prec)) = binop(self.peek()) {
+            if prec < min {
+                break;
+            }
             let line = self.line();
             self.bump();
-            let r = self.unary()?;
+            let r = self.binary(prec + 1)?;
             l = bin(op, l, r, line);
         }
+        Ok(l)
     }
 
     fn unary(&mut self) -> Result<Expr> {
@@ -1203,6 +1140,15 @@ impl<'a> Parser<'a> {
         };
         self.bump();
         let e = self.unary()?;
+        // A negative REAL literal (`-444.100`, half the numbers of a data list) is the
+        // literal itself: the same value and type as negating it, one node instead of two.
+        // Not an INT: `-2147483648` stays refused (2147483648 does not fit an INT).
+        if let (UnOp::Neg, ExprKind::Real(r)) = (op, &e.kind) {
+            return Ok(Expr {
+                kind: ExprKind::Real(-r),
+                line,
+            });
+        }
         Ok(Expr {
             kind: ExprKind::Unary(op, Box::new(e)),
             line,
@@ -1250,7 +1196,7 @@ impl<'a> Parser<'a> {
                 };
             } else if self.eat_punct(".") {
                 let f = match self.bump() {
-                    Tok::Ident(s) => s,
+                    Tok::Ident(s) => s.clone(),
                     _ => {
                         self.pos -= 1;
                         return Err(self.unexpected("a component name after `.`"));
@@ -1268,22 +1214,22 @@ impl<'a> Parser<'a> {
 
     fn primary(&mut self) -> Result<Expr> {
         let line = self.line();
-        let kind = match self.peek().clone() {
+        let kind = match self.peek() {
             Tok::Int(i) => {
                 self.bump();
-                ExprKind::Int(i)
+                ExprKind::Int(*i)
             }
             Tok::Real(r) => {
                 self.bump();
-                ExprKind::Real(r)
+                ExprKind::Real(*r)
             }
             Tok::Str(s) => {
                 self.bump();
-                ExprKind::Str(s)
+                ExprKind::Str(s.clone())
             }
             Tok::Enum(s) => {
                 self.bump();
-                ExprKind::Enum(s)
+                ExprKind::Enum(s.clone())
             }
             Tok::Punct("(") => {
                 self.bump();
@@ -1299,12 +1245,12 @@ impl<'a> Parser<'a> {
                 self.bump();
                 ExprKind::Bool(s == "TRUE")
             }
-            Tok::Ident(s) if !is_keyword(&s) => {
+            Tok::Ident(s) if !is_keyword(s) => {
                 self.bump();
                 if self.eat_punct("(") {
-                    ExprKind::Call(s, self.args()?)
+                    ExprKind::Call(s.clone(), self.args()?)
                 } else {
-                    ExprKind::Name(s)
+                    ExprKind::Name(s.clone())
                 }
             }
             _ => return Err(self.unexpected("an expression")),
@@ -1324,7 +1270,7 @@ impl<'a> Parser<'a> {
         let mut items = vec![];
         loop {
             let name = match self.bump() {
-                Tok::Ident(s) => s,
+                Tok::Ident(s) => s.clone(),
                 _ => {
                     self.pos -= 1;
                     return Err(self.unexpected("a component name"));
@@ -1347,6 +1293,36 @@ impl<'a> Parser<'a> {
     }
 }
 
+/// The binary operator `t` is and its priority (1: comparisons, weakest; 6: `*` `/`).
+/// The geometric operator `:` binds tighter than unary operators: [`Parser::geo`].
+fn binop(t: &Tok) -> Option<(BinOp, u8)> {
+    Some(match t {
+        Tok::Punct(p) => match *p {
+            "==" => (BinOp::Eq, 1),
+            "<>" => (BinOp::Ne, 1),
+            "<" => (BinOp::Lt, 1),
+            "<=" => (BinOp::Le, 1),
+            ">" => (BinOp::Gt, 1),
+            ">=" => (BinOp::Ge, 1),
+            "+" => (BinOp::Add, 5),
+            "-" => (BinOp::Sub, 5),
+            "*" => (BinOp::Mul, 6),
+            "/" => (BinOp::Div, 6),
+            _ => return None,
+        },
+        Tok::Ident(s) => match s.as_str() {
+            "OR" => (BinOp::Or, 2),
+            "B_OR" => (BinOp::BOr, 2),
+            "EXOR" => (BinOp::Exor, 3),
+            "B_EXOR" => (BinOp::BExor, 3),
+            "AND" => (BinOp::And, 4),
+            "B_AND" => (BinOp::BAnd, 4),
+            _ => return None,
+        },
+        _ => return None,
+    })
+}
+
 fn bin(op: BinOp, l: Expr, r: Expr, line: u32) -> Expr {
     Expr {
         kind: ExprKind::Binary(op, Box::new(l), Box::new(r)),
@@ -1367,6 +1343,27 @@ mod tests {
         let mut k = KEYWORDS.to_vec();
         k.sort_unstable();
         assert_eq!(k, KEYWORDS);
+    }
+
+    #[test]
+    fn keyword_shortcuts_agree_with_the_list() {
+        for k in KEYWORDS {
+            assert!(is_keyword(k), "{k}");
+            assert!(!is_keyword(&format!("{k}X")), "{k}X");
+        }
+        for n in [
+            "",
+            "A",
+            "X",
+            "XA_H000001",
+            "DRILL_CYCLE",
+            "$OUT",
+            "_A",
+            "ZZ",
+            "KK",
+        ] {
+            assert!(!is_keyword(n), "{n}");
+        }
     }
 
     #[test]

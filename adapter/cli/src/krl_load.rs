@@ -16,10 +16,11 @@ fn is_krl(name: &str) -> bool {
 /// global procedures without parameters that other programs on the controller provide
 /// (the RSI program calls the drilling program's main routine).
 pub fn check_program(files: &[&KrlFile], linked: &[&str]) -> anyhow::Result<()> {
-    let set: Vec<krl::Source> = files
+    // Borrowed: the rendered texts (28 MB for 100 000 holes) are not copied.
+    let set: Vec<(&str, &str)> = files
         .iter()
         .filter(|f| is_krl(&f.name))
-        .map(|f| krl::Source::new(f.name.clone(), f.contents.clone()))
+        .map(|f| (f.name.as_str(), f.contents.as_str()))
         .collect();
     if set.is_empty() {
         return Ok(());
@@ -27,9 +28,10 @@ pub fn check_program(files: &[&KrlFile], linked: &[&str]) -> anyhow::Result<()> 
     let opts = krl::LoadOptions { strict: true };
     let mut externals = krl::kuka_externals();
     externals.extend(linked.iter().map(|n| krl::Signature::new(n, &[], 0, None)));
-    let prog = krl::Program::load_with_options(&set, &externals, opts)
+    // Checked as loaded, without keeping the executable program (nothing runs it here).
+    let warnings = krl::Program::check_texts(&set, &externals, opts)
         .map_err(|e| anyhow::anyhow!("generated KRL refused by the KRL loader: {e}"))?;
-    if let Some(w) = prog.warnings().first() {
+    if let Some(w) = warnings.first() {
         anyhow::bail!("generated KRL refused by the KRL loader: {w}");
     }
     Ok(())

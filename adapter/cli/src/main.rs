@@ -12,6 +12,13 @@ mod krl_load;
 use clap::Parser;
 use std::process::ExitCode;
 
+/// mimalloc instead of the system allocator: loading a 100 000-hole program set builds
+/// millions of small syntax-tree nodes on two threads, where glibc's per-thread arenas
+/// spent ≈ 20 % of `reentry krl` growing their heaps (`sysmalloc`, `mprotect`) and
+/// another ≈ 12 % in `malloc`/`free` (`docs/performance.md`, KRL).
+#[global_allocator]
+static ALLOC: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     let cli = commands::Cli::parse();
     commands::init_logging(cli.verbose);
