@@ -259,23 +259,8 @@ impl RobotModel {
 
     /// KUKA Status and Turn of a joint vector (see the module doc).
     pub fn status_turn(&self, joints_deg: &[f64; 6]) -> (u8, u8) {
-        let g = &self.geometry;
-        let q2 = joints_deg[1].to_radians();
-        let q3 = joints_deg[2].to_radians();
-        let (l, beta) = forearm_polar(g);
-        // x of the wrist centre in the A1-rotated frame (planar arm, A2..A3 angles).
-        let x_a1 = g.a2_offset + g.upper_arm * q2.cos() + l * (beta - q3 - q2).cos();
-        let mut s = 0u8;
-        if x_a1 < 0.0 {
-            s |= 1;
-        }
-        if joints_deg[2] >= g.stretch_angle_deg() {
-            s |= 2;
-        }
-        let a5 = joints_deg[4];
-        if (-180.0..0.0).contains(&a5) || a5 >= 180.0 {
-            s |= 4;
-        }
+        let s = arm_status_bits(&self.geometry, joints_deg[1], joints_deg[2])
+            | wrist_status_bit(joints_deg[4]);
         let mut t = 0u8;
         for (i, q) in joints_deg.iter().enumerate() {
             if *q < 0.0 {
@@ -365,41 +350,62 @@ impl RobotModel {
     /// [`joint_move_cost`] — the first of equals in `ik`'s order, as `min_by` over `ik`'s
     /// list picks it — without building the list (the accuracy study solves ~2000 poses a
     /// trial). `None` when `ik` has no solution with that Status.
+    ///
+    /// Only the configurations of that Status are solved ([`Self::solve_in_status`]): the
+    /// same numbers as [`solve`](Self::solve) for them, the others skipped before their
+    /// wrist; when a skipped configuration comes within `solve`'s duplicate test of a
+    /// solved one (a stretched elbow) all eight are solved, as before.
     pub fn ik_nearest_in_status(
         &self,
         base_t_flange: &Transform,
         status: u8,
         current: &[f64; 6],
     ) -> Option<IkSolution> {
-        let mut best: Option<((f64, f64), IkSolution)> = None;
-        for q in self.solve(base_t_flange, None) {
+        match self.solve_in_status(base_t_flange, status) {
+            Some((principal, n)) => self.nearest_variant(&principal[..n], status, current),
+            None => self.nearest_variant(&self.solve(base_t_flange, None), status, current),
+        }
+    }
+
+    /// The ±360° variants of `principal` (as [`turn_variants`](Self::turn_variants), in
+    /// its order) with Status `status`, the nearest to `current` by [`joint_move_cost`],
+    /// the first of equals.
+    fn nearest_variant(
+        &self,
+        principal: &[[f64; 6]],
+        status: u8,
+        current: &[f64; 6],
+    ) -> Option<IkSolution> {
+        let mut best: Option<((f64, f64), [f64; 6])> = None;
+        for q in principal {
             // The candidates of turn_variants, joint by joint, in its order.
             let mut cands = [[0.0; 3]; 6];
             let mut counts = [0usize; 6];
-            for (i, lim) in self.limits.iter().enumerate() {
-                for v in [q[i] - 360.0, q[i], q[i] + 360.0] {
-                    if v >= lim.min_deg - LIMIT_EPS_DEG && v <= lim.max_deg + LIMIT_EPS_DEG {
-                        cands[i][counts[i]] = v.clamp(lim.min_deg, lim.max_deg);
-                        counts[i] += 1;
-                    }
-                }
+            for i in 0..6 {
+                (cands[i], counts[i]) = self.turn_candidates(i, q[i]);
             }
             if counts.contains(&0) {
+                continue;
+            }
+            // The Status depends on A2, A3 and A5 only: with one candidate each (ranges
+            // narrower than 360°, as the KR 500's) it is that of every variant.
+            let first: [f64; 6] = std::array::from_fn(|i| cands[i][0]);
+            let uniform = counts[1] == 1 && counts[2] == 1 && counts[4] == 1;
+            if uniform && self.status_turn(&first).0 != status {
                 continue;
             }
             // An odometer over the candidates, the last joint turning fastest.
             let mut idx = [0usize; 6];
             'variants: loop {
                 let joints: [f64; 6] = std::array::from_fn(|i| cands[i][idx[i]]);
-                let sol = self.solution(joints);
-                if sol.status == status {
-                    let cost = joint_move_cost(&sol.joints, current);
+                if uniform || self.status_turn(&joints).0 == status {
+                    let cost = joint_move_cost(&joints, current);
                     let replace = match &best {
                         None => true,
                         Some((b, _)) => b.partial_cmp(&cost) == Some(std::cmp::Ordering::Greater),
                     };
                     if replace {
-                        best = Some((cost, sol));
+                        best = Some((cost, joints));
                     }
                 }
                 let mut k = 6;
@@ -416,7 +422,143 @@ impl RobotModel {
                 }
             }
         }
-        best.map(|(_, s)| s)
+        best.map(|(_, q)| self.solution(q))
+    }
+
+    /// The values of joint `i` that [`turn_variants`](Self::turn_variants) tries for the
+    /// principal value `q` (degrees), in its order, and how many there are.
+    fn turn_candidates(&self, i: usize, q: f64) -> ([f64; 3], usize) {
+        let lim = &self.limits[i];
+        let mut out = [0.0; 3];
+        let mut n = 0;
+        for v in [q - 360.0, q, q + 360.0] {
+            // A value a rounding error beyond a limit (a pose taught at the limit) is
+            // taken as the limit itself.
+            if v >= lim.min_deg - LIMIT_EPS_DEG && v <= lim.max_deg + LIMIT_EPS_DEG {
+                out[n] = v.clamp(lim.min_deg, lim.max_deg);
+                n += 1;
+            }
+        }
+        (out, n)
+    }
+
+    /// The one candidate of joint `i` for the principal value `q`: `Some(None)` when there
+    /// is none, `None` when there are several (the caller then falls back to the general
+    /// path).
+    fn single_candidate(&self, i: usize, q: f64) -> Option<Option<f64>> {
+        match self.turn_candidates(i, q) {
+            (_, 0) => Some(None),
+            (c, 1) => Some(Some(c[0])),
+            _ => None,
+        }
+    }
+
+    /// The principal solutions of [`solve`](Self::solve) (no hint) whose Status can be
+    /// `status`, bit for bit and in `solve`'s order: a shoulder/elbow branch whose
+    /// Status bits 0 and 1 (of its A2, A3 candidates) differ from `status`'s is dropped
+    /// before its wrist is solved, a wrist flip whose bit 2 differs before its A4 and A6.
+    /// `None` when the result could differ from filtering `solve`'s list — two branches
+    /// within its duplicate test of each other in A1..A3, or two flips in A5, or a joint
+    /// with several ±360° candidates among A2, A3, A5 — and the caller must use `solve`.
+    fn solve_in_status(&self, pose: &Transform, status: u8) -> Option<([[f64; 6]; 8], usize)> {
+        let g = &self.geometry;
+        let rot = pose.rotation.to_rotation_matrix();
+        let r = rot.matrix();
+        let p = pose.translation.vector;
+        let w = p - g.flange_offset * r.column(0);
+        let rho = w.x.hypot(w.y);
+        let q1_front = if rho < SINGULAR_EPS {
+            0.0
+        } else {
+            (-w.y).atan2(w.x)
+        };
+        let (l, beta) = forearm_polar(g);
+        // The shoulder/elbow branches in solve's order: angles in rad, in degrees, and
+        // whether the Status bits 0 and 1 of the branch are those wanted.
+        let mut arms = [([0.0; 3], [0.0; 3], false); 4];
+        let mut n_arms = 0;
+        for (q1, radial) in [(q1_front, rho), (q1_front + PI, -rho)] {
+            let u = radial - g.a2_offset;
+            let v = w.z - g.a2_height;
+            let c = (u * u + v * v - g.upper_arm * g.upper_arm - l * l) / (2.0 * g.upper_arm * l);
+            if !(-1.0 - 1e-12..=1.0 + 1e-12).contains(&c) {
+                continue;
+            }
+            let gamma = c.clamp(-1.0, 1.0).acos();
+            for q3 in [beta - gamma, beta + gamma] {
+                let ang = beta - q3;
+                let q2 = (l * ang.sin()).atan2(g.upper_arm + l * ang.cos()) - v.atan2(u);
+                let rad = [q1, q2, q3];
+                let deg = rad.map(|x| wrap_deg(x.to_degrees()));
+                let wanted = match (
+                    self.single_candidate(1, deg[1])?,
+                    self.single_candidate(2, deg[2])?,
+                ) {
+                    (Some(a2), Some(a3)) => arm_status_bits(g, a2, a3) == status & 3,
+                    _ => false,
+                };
+                for (_, other, _) in &arms[..n_arms] {
+                    if other.iter().zip(&deg).all(|(x, y)| (x - y).abs() < 1e-9) {
+                        return None;
+                    }
+                }
+                arms[n_arms] = (rad, deg, wanted);
+                n_arms += 1;
+            }
+        }
+        let mut out = [[0.0; 6]; 8];
+        let mut n = 0;
+        let mut push = |q: [f64; 6], out: &mut [[f64; 6]; 8]| {
+            if !out[..n].iter().any(|o| same_joints(o, &q)) {
+                out[n] = q;
+                n += 1;
+            }
+        };
+        for (rad, deg, wanted) in &arms[..n_arms] {
+            if !wanted {
+                continue;
+            }
+            let [q1, q2, q3] = *rad;
+            let r03 = axis_rotation(0, q1) * axis_rotation(1, q2 + q3);
+            let m = r03.transpose() * r;
+            let sb = m[(1, 0)].hypot(m[(2, 0)]);
+            let cb = m[(0, 0)];
+            if sb < SINGULAR_EPS {
+                for (q4, q5, q6) in wrist(&m, None) {
+                    let q = [q1, q2, q3, q4, q5, q6].map(|x| wrap_deg(x.to_degrees()));
+                    push(q, &mut out);
+                }
+                continue;
+            }
+            let b_abs = sb.atan2(cb);
+            let flips = [1.0f64, -1.0].map(|s| {
+                let b = s * b_abs;
+                (s, b, wrap_deg(b.to_degrees()))
+            });
+            if (flips[0].2 - flips[1].2).abs() < 1e-9 {
+                return None;
+            }
+            for (s, b, q5_deg) in flips {
+                let Some(a5) = self.single_candidate(4, q5_deg)? else {
+                    continue;
+                };
+                if wrist_status_bit(a5) != status & 4 {
+                    continue;
+                }
+                let a = (s * m[(1, 0)]).atan2(-s * m[(2, 0)]);
+                let c = (s * m[(0, 1)]).atan2(s * m[(0, 2)]);
+                let q = [
+                    deg[0],
+                    deg[1],
+                    deg[2],
+                    wrap_deg((-a).to_degrees()),
+                    wrap_deg(b.to_degrees()),
+                    wrap_deg((-c).to_degrees()),
+                ];
+                push(q, &mut out);
+            }
+        }
+        Some((out, n))
     }
 
     fn solution(&self, joints: [f64; 6]) -> IkSolution {
@@ -503,6 +645,33 @@ impl RobotModel {
             }
         }
         out
+    }
+}
+
+/// Status bits 0 and 1 of A2, A3 (degrees): the wrist centre behind the A1 axis, the
+/// elbow at or above the stretched angle (see the module doc).
+fn arm_status_bits(g: &Geometry, a2_deg: f64, a3_deg: f64) -> u8 {
+    let q2 = a2_deg.to_radians();
+    let q3 = a3_deg.to_radians();
+    let (l, beta) = forearm_polar(g);
+    // x of the wrist centre in the A1-rotated frame (planar arm, A2..A3 angles).
+    let x_a1 = g.a2_offset + g.upper_arm * q2.cos() + l * (beta - q3 - q2).cos();
+    let mut s = 0u8;
+    if x_a1 < 0.0 {
+        s |= 1;
+    }
+    if a3_deg >= g.stretch_angle_deg() {
+        s |= 2;
+    }
+    s
+}
+
+/// Status bit 2 of A5 (degrees): A5 in [−180°, 0°) or ≥ 180°.
+fn wrist_status_bit(a5_deg: f64) -> u8 {
+    if (-180.0..0.0).contains(&a5_deg) || a5_deg >= 180.0 {
+        4
+    } else {
+        0
     }
 }
 
@@ -773,6 +942,88 @@ mod tests {
             }
         }
         assert!(found > 3000, "{found}");
+    }
+
+    /// The Status fast path at the singular and boundary poses where `solve` drops
+    /// duplicates or a Status bit sits on its boundary: stretched elbow, A5 = 0 and
+    /// ±180°, wrist centre on the A1 axis, joints at their limits — the same solution as
+    /// `min_by` over `ik`'s list, bit for bit, for every Status.
+    #[test]
+    fn status_fast_path_is_bit_equal_at_singularities() {
+        let m = RobotModel::kr500_r2830();
+        let phi = m.geometry.stretch_angle_deg();
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let mut poses = Vec::new();
+        for _ in 0..400 {
+            let q = random_joints(&m, &mut rng);
+            let lim = |i: usize| m.limits[i];
+            for (i, v) in [
+                (2, phi),
+                (2, phi + 1e-10),
+                (2, phi - 1e-10),
+                (4, 0.0),
+                (4, 1e-12),
+                (4, -1e-12),
+                (1, lim(1).max_deg),
+                (2, lim(2).min_deg),
+                (4, lim(4).max_deg),
+                (0, lim(0).max_deg),
+                (3, lim(3).min_deg),
+                (5, 10.0),
+                (5, -10.0),
+            ] {
+                let mut p = q;
+                p[i] = v;
+                poses.push(p);
+            }
+            // Stretched elbow and A5 = 0 together.
+            let mut p = q;
+            p[2] = phi;
+            p[4] = 0.0;
+            poses.push(p);
+        }
+        // Wrist centre on the A1 axis: A2/A3 put it at x_a1 = 0 (solve A2 for A3 = 60°).
+        let g = m.geometry;
+        let (l, beta) = (g.forearm.hypot(g.a4_drop), (-g.a4_drop).atan2(g.forearm));
+        for k in 0..200 {
+            let a3 = (40.0 + 0.3 * k as f64).to_radians();
+            // x_a1(q2) = a2_offset + upper·cos q2 + l·cos(beta − a3 − q2) = 0 by bisection.
+            let f = |q2: f64| g.a2_offset + g.upper_arm * q2.cos() + l * (beta - a3 - q2).cos();
+            let (mut lo, mut hi) = (-130f64.to_radians(), 20f64.to_radians());
+            if f(lo).signum() == f(hi).signum() {
+                continue;
+            }
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if f(mid).signum() == f(lo).signum() {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let mut q = random_joints(&m, &mut rng);
+            q[1] = lo.to_degrees();
+            q[2] = a3.to_degrees();
+            poses.push(q);
+        }
+        let mut found = 0;
+        for q in &poses {
+            let pose = m.fk(q);
+            let current: [f64; 6] = std::array::from_fn(|i| q[i] + rng.random_range(-30.0..30.0));
+            for status in 0..9u8 {
+                let slow = m
+                    .ik(&pose)
+                    .into_iter()
+                    .filter(|s| s.status == status)
+                    .map(|s| (joint_move_cost(&s.joints, &current), s))
+                    .min_by(|(a, _), (b, _)| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal))
+                    .map(|(_, s)| s);
+                let fast = m.ik_nearest_in_status(&pose, status, &current);
+                assert_eq!(fast, slow, "{q:?} status {status}");
+                found += usize::from(fast.is_some());
+            }
+        }
+        assert!(found > poses.len(), "{found} of {}", poses.len());
     }
 
     #[test]
