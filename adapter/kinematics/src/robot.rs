@@ -259,7 +259,8 @@ impl RobotModel {
 
     /// KUKA Status and Turn of a joint vector (see the module doc).
     pub fn status_turn(&self, joints_deg: &[f64; 6]) -> (u8, u8) {
-        let s = arm_status_bits(&self.geometry, joints_deg[1], joints_deg[2])
+        let g = &self.geometry;
+        let s = arm_status_bits(g, forearm_polar(g), joints_deg[1], joints_deg[2])
             | wrist_status_bit(joints_deg[4]);
         let mut t = 0u8;
         for (i, q) in joints_deg.iter().enumerate() {
@@ -472,12 +473,22 @@ impl RobotModel {
         } else {
             (-w.y).atan2(w.x)
         };
-        let (l, beta) = forearm_polar(g);
+        let polar = forearm_polar(g);
+        let (l, beta) = polar;
+        // Status bit 0 of a shoulder branch is the sign of the wrist centre's x in the
+        // A1-rotated frame, ±rho: beyond rounding (1e-12 mm, 1e-3 mm with the elbow
+        // clamped at full stretch) when rho ≥ 1 mm, so the other shoulder is not solved.
+        let shoulders: &[(f64, f64)] = match (rho >= 1.0, status & 1 == 1) {
+            (true, false) => &[(q1_front, rho)],
+            (true, true) => &[(q1_front + PI, -rho)],
+            (false, _) => &[(q1_front, rho), (q1_front + PI, -rho)],
+        };
         // The shoulder/elbow branches in solve's order: angles in rad, in degrees, and
-        // whether the Status bits 0 and 1 of the branch are those wanted.
+        // whether the Status bits 0 and 1 of the branch are those wanted (an elbow with
+        // the other bit 1 is not solved further: its A2 is NaN).
         let mut arms = [([0.0; 3], [0.0; 3], false); 4];
         let mut n_arms = 0;
-        for (q1, radial) in [(q1_front, rho), (q1_front + PI, -rho)] {
+        for &(q1, radial) in shoulders {
             let u = radial - g.a2_offset;
             let v = w.z - g.a2_height;
             let c = (u * u + v * v - g.upper_arm * g.upper_arm - l * l) / (2.0 * g.upper_arm * l);
@@ -485,20 +496,28 @@ impl RobotModel {
                 continue;
             }
             let gamma = c.clamp(-1.0, 1.0).acos();
+            let q1_deg = wrap_deg(q1.to_degrees());
             for q3 in [beta - gamma, beta + gamma] {
-                let ang = beta - q3;
-                let q2 = (l * ang.sin()).atan2(g.upper_arm + l * ang.cos()) - v.atan2(u);
-                let rad = [q1, q2, q3];
-                let deg = rad.map(|x| wrap_deg(x.to_degrees()));
-                let wanted = match (
-                    self.single_candidate(1, deg[1])?,
-                    self.single_candidate(2, deg[2])?,
-                ) {
-                    (Some(a2), Some(a3)) => arm_status_bits(g, a2, a3) == status & 3,
-                    _ => false,
+                let q3_deg = wrap_deg(q3.to_degrees());
+                let a3 = self
+                    .single_candidate(2, q3_deg)?
+                    .filter(|a3| elbow_status_bit(polar, *a3) == status & 2);
+                let (rad, deg, wanted) = if let Some(a3) = a3 {
+                    let ang = beta - q3;
+                    let q2 = (l * ang.sin()).atan2(g.upper_arm + l * ang.cos()) - v.atan2(u);
+                    let q2_deg = wrap_deg(q2.to_degrees());
+                    let wanted = match self.single_candidate(1, q2_deg)? {
+                        Some(a2) => arm_status_bits(g, polar, a2, a3) == status & 3,
+                        None => false,
+                    };
+                    ([q1, q2, q3], [q1_deg, q2_deg, q3_deg], wanted)
+                } else {
+                    ([q1, f64::NAN, q3], [q1_deg, f64::NAN, q3_deg], false)
                 };
+                // Two branches that solve's duplicate test could merge (A1 and A3 alike: a
+                // stretched elbow): leave it to solve.
                 for (_, other, _) in &arms[..n_arms] {
-                    if other.iter().zip(&deg).all(|(x, y)| (x - y).abs() < 1e-9) {
+                    if (other[0] - deg[0]).abs() < 1e-9 && (other[2] - deg[2]).abs() < 1e-9 {
                         return None;
                     }
                 }
@@ -649,21 +668,22 @@ impl RobotModel {
 }
 
 /// Status bits 0 and 1 of A2, A3 (degrees): the wrist centre behind the A1 axis, the
-/// elbow at or above the stretched angle (see the module doc).
-fn arm_status_bits(g: &Geometry, a2_deg: f64, a3_deg: f64) -> u8 {
+/// elbow at or above the stretched angle (see the module doc); `polar` is
+/// [`forearm_polar`] of `g`.
+fn arm_status_bits(g: &Geometry, polar: (f64, f64), a2_deg: f64, a3_deg: f64) -> u8 {
     let q2 = a2_deg.to_radians();
     let q3 = a3_deg.to_radians();
-    let (l, beta) = forearm_polar(g);
+    let (l, beta) = polar;
     // x of the wrist centre in the A1-rotated frame (planar arm, A2..A3 angles).
     let x_a1 = g.a2_offset + g.upper_arm * q2.cos() + l * (beta - q3 - q2).cos();
-    let mut s = 0u8;
-    if x_a1 < 0.0 {
-        s |= 1;
-    }
-    if a3_deg >= g.stretch_angle_deg() {
-        s |= 2;
-    }
-    s
+    let shoulder = if x_a1 < 0.0 { 1 } else { 0 };
+    shoulder | elbow_status_bit(polar, a3_deg)
+}
+
+/// Status bit 1 of A3 (degrees): A3 ≥ φ, the stretched angle (φ = β of [`forearm_polar`],
+/// [`Geometry::stretch_angle_deg`] bit for bit).
+fn elbow_status_bit(polar: (f64, f64), a3_deg: f64) -> u8 {
+    if a3_deg >= polar.1.to_degrees() { 2 } else { 0 }
 }
 
 /// Status bit 2 of A5 (degrees): A5 in [−180°, 0°) or ≥ 180°.
@@ -795,16 +815,27 @@ impl PerturbedModel {
 
     /// True base_T_flange at the commanded joint angles (degrees).
     pub fn fk(&self, joints_deg: &[f64; 6]) -> Transform {
-        let nominal = self.nominal.geometry.links();
-        let mut links = nominal;
+        self.fk_with_links(&self.links(), joints_deg)
+    }
+
+    /// The real arm's links L0..L6: each nominal link times its error (what [`fk`](Self::fk)
+    /// multiplies out at every call).
+    pub fn links(&self) -> [Transform; 7] {
+        let mut links = self.nominal.geometry.links();
         for (l, e) in links.iter_mut().zip(&self.errors.links) {
             *l *= e;
         }
+        links
+    }
+
+    /// [`fk`](Self::fk) with the links of [`links`](Self::links) computed once by the
+    /// caller (a simulation that places the arm thousands of times): bit for bit `fk`.
+    pub fn fk_with_links(&self, links: &[Transform; 7], joints_deg: &[f64; 6]) -> Transform {
         let mut q = [0.0; 6];
         for i in 0..6 {
             q[i] = (joints_deg[i] + self.errors.joint_offsets_deg[i]).to_radians();
         }
-        chain(&links, &q)
+        chain(links, &q)
     }
 
     /// True base_T_tcp = true base_T_flange · flange_T_tool.
