@@ -46,7 +46,7 @@
 //! joint vectors that differ by ±360° (A1, A4, A6 have ranges wider than 360°).
 
 use crate::frames::Transform;
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, Vector3};
 use std::f64::consts::PI;
 
 /// Home pose A1..A6 in degrees: the flange points down (see the module doc).
@@ -248,6 +248,30 @@ impl RobotModel {
     /// base_T_tcp = base_T_flange · flange_T_tool.
     pub fn fk_tcp(&self, joints_deg: &[f64; 6], tool: &Transform) -> Transform {
         self.fk(joints_deg) * tool
+    }
+
+    /// A point fixed in the flange frame (`point`, mm) at the joints (degrees), in the
+    /// base — `fk(joints_deg) * point` bit for bit — and its derivative by each joint
+    /// angle, mm per rad: column i is aᵢ × (p − oᵢ), with aᵢ the unit axis of joint i and
+    /// oᵢ the origin of its frame, both in the base, from the same pass down the chain
+    /// (the positional part of the geometric Jacobian).
+    pub fn point_jacobian(
+        &self,
+        joints_deg: &[f64; 6],
+        point: &Point3<f64>,
+    ) -> (Vector3<f64>, [Vector3<f64>; 6]) {
+        let links = self.geometry.links();
+        let mut t = links[0];
+        let mut axes = [(Vector3::zeros(), Vector3::zeros()); 6];
+        for (i, q) in joints_deg.iter().enumerate() {
+            let a = JOINT_AXES[i];
+            let a = Vector3::new(a[0], a[1], a[2]);
+            // Joint i turns about a in the frame t (before its rotation), through t's origin.
+            axes[i] = (t.rotation * a, t.translation.vector);
+            t = t * Isometry3::rotation(a * q.to_radians()) * links[i + 1];
+        }
+        let p = (t * point).coords;
+        (p, axes.map(|(a, o)| a.cross(&(p - o))))
     }
 
     /// Position of the wrist centre (intersection of A4, A5, A6) in the base, mm.
@@ -1055,6 +1079,42 @@ mod tests {
             }
         }
         assert!(found > poses.len(), "{found} of {}", poses.len());
+    }
+
+    /// The point Jacobian against forward differences of the FK: a step h (rad) of joint
+    /// i moves the point by h·J_i + e with |e| ≤ h²/2·|p − oᵢ| (the second derivative
+    /// aᵢ × (aᵢ × (p − oᵢ)) is at most the distance from the joint's origin) plus the FK's
+    /// rounding (a few ulp of |p|, divided by h).
+    #[test]
+    fn point_jacobian_matches_finite_differences() {
+        let m = RobotModel::kr500_r2830();
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let point = Point3::new(350.0, -40.0, 120.0);
+        let h_deg = 1e-4f64;
+        let h = h_deg.to_radians();
+        for _ in 0..2000 {
+            let q = random_joints(&m, &mut rng);
+            let (p, jac) = m.point_jacobian(&q, &point);
+            assert_eq!(p, (m.fk(&q) * point).coords);
+            let (_, steps) = m.fk_joint_steps(&q, h_deg);
+            let links = m.geometry.links();
+            let mut t = links[0];
+            for i in 0..6 {
+                let o = t.translation.vector;
+                let a = JOINT_AXES[i];
+                t = t
+                    * Isometry3::rotation(Vector3::new(a[0], a[1], a[2]) * q[i].to_radians())
+                    * links[i + 1];
+                let fd = ((steps[i] * point).coords - p) / h;
+                let tol = 0.5 * h * (p - o).norm() + 64.0 * f64::EPSILON * p.norm() / h;
+                assert!(
+                    (fd - jac[i]).norm() <= tol,
+                    "{q:?} A{}: {fd} vs {}",
+                    i + 1,
+                    jac[i]
+                );
+            }
+        }
     }
 
     #[test]
