@@ -387,18 +387,24 @@ impl RobotModel {
         current: &[f64; 6],
     ) -> Option<IkSolution> {
         match self.solve_in_status(base_t_flange, status) {
-            Some((principal, n)) => self.nearest_variant(&principal[..n], status, current),
-            None => self.nearest_variant(&self.solve(base_t_flange, None), status, current),
+            // Every solution of solve_in_status has that Status (its bits were computed
+            // from the same candidates as status_turn's).
+            Some((principal, n)) => {
+                self.nearest_variant(&principal[..n], status, status < 8, current)
+            }
+            None => self.nearest_variant(&self.solve(base_t_flange, None), status, false, current),
         }
     }
 
     /// The ±360° variants of `principal` (as [`turn_variants`](Self::turn_variants), in
     /// its order) with Status `status`, the nearest to `current` by [`joint_move_cost`],
-    /// the first of equals.
+    /// the first of equals. `known`: every principal solution is known to have that Status
+    /// (then it is not recomputed).
     fn nearest_variant(
         &self,
         principal: &[[f64; 6]],
         status: u8,
+        known: bool,
         current: &[f64; 6],
     ) -> Option<IkSolution> {
         let mut best: Option<((f64, f64), [f64; 6])> = None;
@@ -416,7 +422,7 @@ impl RobotModel {
             // narrower than 360°, as the KR 500's) it is that of every variant.
             let first: [f64; 6] = std::array::from_fn(|i| cands[i][0]);
             let uniform = counts[1] == 1 && counts[2] == 1 && counts[4] == 1;
-            if uniform && self.status_turn(&first).0 != status {
+            if uniform && !known && self.status_turn(&first).0 != status {
                 continue;
             }
             // An odometer over the candidates, the last joint turning fastest.
@@ -478,10 +484,11 @@ impl RobotModel {
         }
     }
 
-    /// The principal solutions of [`solve`](Self::solve) (no hint) whose Status can be
-    /// `status`, bit for bit and in `solve`'s order: a shoulder/elbow branch whose
-    /// Status bits 0 and 1 (of its A2, A3 candidates) differ from `status`'s is dropped
-    /// before its wrist is solved, a wrist flip whose bit 2 differs before its A4 and A6.
+    /// The principal solutions of [`solve`](Self::solve) (no hint) with Status `status`
+    /// (of their A2, A3, A5 candidates), bit for bit and in `solve`'s order: a
+    /// shoulder/elbow branch whose Status bits 0 and 1 (of its A2, A3 candidates) differ
+    /// from `status`'s is dropped before its wrist is solved, a wrist flip whose bit 2
+    /// differs before its A4 and A6.
     /// `None` when the result could differ from filtering `solve`'s list — two branches
     /// within its duplicate test of each other in A1..A3, or two flips in A5, or a joint
     /// with several ±360° candidates among A2, A3, A5 — and the caller must use `solve`.
@@ -569,7 +576,10 @@ impl RobotModel {
             if sb < SINGULAR_EPS {
                 for (q4, q5, q6) in wrist(&m, None) {
                     let q = [q1, q2, q3, q4, q5, q6].map(|x| wrap_deg(x.to_degrees()));
-                    push(q, &mut out);
+                    match self.single_candidate(4, q[4])? {
+                        Some(a5) if wrist_status_bit(a5) == status & 4 => push(q, &mut out),
+                        _ => {}
+                    }
                 }
                 continue;
             }
