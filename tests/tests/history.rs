@@ -17,7 +17,7 @@ use reentry_history::capture::Context;
 use reentry_history::{AlarmKind, AlarmOptions, DbUrl, Filter, Kind, alarms};
 use reentry_station::workflow::Silent;
 use reentry_station::workflow::run::{
-    Devices, Instruments, StageOptions, run_calibrate, run_compensate,
+    Devices, Instruments, Plausibility, StageOptions, run_calibrate, run_compensate,
 };
 
 /// Normal dockings before the outlier (the docking test needs ≥ 6 earlier ones).
@@ -77,7 +77,7 @@ async fn dockings(url: &DbUrl, station: &str) -> Result<i64> {
             &opts,
             &station_path,
             &reentry,
-            false,
+            Plausibility::Enforce,
             &mut dev,
             &Silent,
         )

@@ -12,7 +12,8 @@ use reentry_station::cell::Cell;
 use reentry_station::workflow::Silent;
 use reentry_station::workflow::journal::{Journal, Record};
 use reentry_station::workflow::run::{
-    Devices, Instruments, StageOptions, measurements_path, run_calibrate, run_compensate,
+    Devices, Instruments, Plausibility, StageOptions, measurements_path, run_calibrate,
+    run_compensate,
 };
 use std::path::{Path, PathBuf};
 
@@ -63,7 +64,16 @@ async fn workflow(endpoint: EkiEndpoint, drop_after: Option<(u32, bool)>) -> Res
     let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     run_calibrate(&cell, &opts, &station, 2, 5, &mut dev, &Silent).await?;
     mock.reenter(11);
-    run_compensate(&cell, &opts, &station, &reentry, false, &mut dev, &Silent).await?;
+    run_compensate(
+        &cell,
+        &opts,
+        &station,
+        &reentry,
+        Plausibility::Enforce,
+        &mut dev,
+        &Silent,
+    )
+    .await?;
     let link = dev.link.stats();
     drop(dev);
     let run = Run {

@@ -12,7 +12,7 @@ use reentry_fixtures::truth::SimConfig;
 use reentry_station::advisor::MAX_CHANGE_FACTOR;
 use reentry_station::station::{Prediction, ReentryFile, StationFile};
 use reentry_station::workflow::run::{
-    Frames, StageOptions, run_calibrate, run_compensate, run_validate,
+    Frames, Plausibility, StageOptions, run_calibrate, run_compensate, run_validate,
 };
 use reentry_station::workflow::{Silent, WorkflowError};
 use std::path::Path;
@@ -54,7 +54,16 @@ async fn station_run(
     assert_eq!(r.scans.len(), 6);
     assert_eq!(r.validation.len(), poses);
     mock.reenter(reentry_seed(seed));
-    let comp = run_compensate(&cell, &opts, &station, &reentry, false, &mut dev, &Silent).await?;
+    let comp = run_compensate(
+        &cell,
+        &opts,
+        &station,
+        &reentry,
+        Plausibility::Enforce,
+        &mut dev,
+        &Silent,
+    )
+    .await?;
     let after = run_validate(
         &cell,
         &opts,
@@ -73,9 +82,17 @@ async fn station_run(
             let out = dir.join(format!("reentry_{i}.json"));
             let force = i == 2;
             others.push(
-                run_compensate(&cell, &opts, st, &out, force, &mut dev, &Silent)
-                    .await
-                    .map(|c| c.file),
+                run_compensate(
+                    &cell,
+                    &opts,
+                    st,
+                    &out,
+                    Plausibility::overridden_if(force),
+                    &mut dev,
+                    &Silent,
+                )
+                .await
+                .map(|c| c.file),
             );
         }
     }

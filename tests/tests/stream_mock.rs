@@ -23,7 +23,7 @@ use reentry_metrology::points::read_holes;
 use reentry_station::cell::Cell;
 use reentry_station::workflow::Silent;
 use reentry_station::workflow::run::{
-    Devices, Instruments, StageOptions, run_calibrate, run_compensate,
+    Devices, Instruments, Plausibility, StageOptions, run_calibrate, run_compensate,
 };
 use reentry_stream::correction::korr_for;
 use reentry_stream::{
@@ -137,7 +137,16 @@ async fn drilling_path_with_rsi_lands_on_the_true_holes() -> Result<()> {
     let mut dev = Devices::connect(&cell, Instruments::BOTH).await?;
     run_calibrate(&cell, &o, &station, 0, 1, &mut dev, &Silent).await?;
     mock.reenter(23);
-    let comp = run_compensate(&cell, &o, &station, &reentry, false, &mut dev, &Silent).await?;
+    let comp = run_compensate(
+        &cell,
+        &o,
+        &station,
+        &reentry,
+        Plausibility::Enforce,
+        &mut dev,
+        &Silent,
+    )
+    .await?;
     let b_t_p = reentry_station::station::StationFile::load(&station)?.product_in_base(&station)?;
     let delta = comp.correction;
 

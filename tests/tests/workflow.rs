@@ -14,8 +14,8 @@ use reentry_station::cell::{Cell, CompensationMethod};
 use reentry_station::measure::MeasureError;
 use reentry_station::workflow::journal::Journal;
 use reentry_station::workflow::run::{
-    Devices, Frames, Instruments, StageOptions, TOOL_TOLERANCE_MM, ToolAction, journal_path,
-    measurements_path, run_calibrate, run_compensate, run_validate,
+    Devices, Frames, Instruments, Plausibility, StageOptions, TOOL_TOLERANCE_MM, ToolAction,
+    journal_path, measurements_path, run_calibrate, run_compensate, run_validate,
 };
 use reentry_station::workflow::{Progress, Silent, WorkflowError};
 use std::path::{Path, PathBuf};
@@ -458,7 +458,7 @@ async fn an_implausible_correction_is_refused_unless_forced() -> Result<()> {
         &opts(&file, false),
         &station,
         &reentry,
-        false,
+        Plausibility::Enforce,
         &mut dev,
         &Silent,
     )
@@ -480,7 +480,7 @@ async fn an_implausible_correction_is_refused_unless_forced() -> Result<()> {
         &opts(&file, false),
         &station,
         &reentry,
-        true,
+        Plausibility::Override,
         &mut dev,
         &Silent,
     )
@@ -497,7 +497,7 @@ async fn an_implausible_correction_is_refused_unless_forced() -> Result<()> {
         &opts(&file, false),
         &station,
         &reentry,
-        true,
+        Plausibility::Override,
         &mut dev,
         &Silent,
     )

@@ -7,7 +7,6 @@
 
 mod commands;
 mod history_hook;
-mod krl_load;
 
 use clap::Parser;
 use std::process::ExitCode;

@@ -10,7 +10,7 @@ use super::calibrate::{Bars, check_result_path, kuka, note_resume, print_tool, r
 use reentry_station::cell::Cell;
 use reentry_station::station::{Prediction, ReentryFile, StationFile};
 use reentry_station::workflow::run::{
-    Devices, Instruments, StageOptions, journal_path, run_compensate,
+    Devices, Instruments, Plausibility, StageOptions, journal_path, run_compensate,
 };
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -60,7 +60,16 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let bars = Bars::new(a.json);
     let (c, tool) = runtime()?.block_on(async {
         let mut dev = Devices::connect(&cell, Instruments::SCANNER).await?;
-        let c = run_compensate(&cell, &opts, &a.station, &a.out, a.force, &mut dev, &bars).await?;
+        let c = run_compensate(
+            &cell,
+            &opts,
+            &a.station,
+            &a.out,
+            Plausibility::overridden_if(a.force),
+            &mut dev,
+            &bars,
+        )
+        .await?;
         anyhow::Ok((c, dev.tool_report().cloned()))
     })?;
     history.record(|h| Ok(vec![h.compensation(&c.file, &a.out)?]))?;

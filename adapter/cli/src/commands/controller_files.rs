@@ -54,7 +54,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         })?;
     let files = render_controller_files(&cell, a.adapter_ip.as_deref())?;
     // The RSI program calls the drilling program (`reentry krl`), linked on the controller.
-    crate::krl_load::check_each_program(&files, &[cell.krl.program.as_str()])?;
+    krl::render::load::check_each_program(&files, &[cell.krl.program.as_str()])?;
     let mut history = crate::history_hook::History::open(&a.history, &a.cell, &a.cell)?;
     write_files(&a.out, &files)?;
     history.record(|h| {

@@ -196,7 +196,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     })?;
     // Defence in depth: the independent checker reads every file back before any is written.
     check_files(&files).context("generated KRL failed the structural check")?;
-    crate::krl_load::check_program(&files.iter().collect::<Vec<_>>(), &[])?;
+    krl::render::load::check_program(&files.iter().collect::<Vec<_>>(), &[])?;
     // Opened after the checks, before writing: a refused run creates no database file.
     let mut history = crate::history_hook::History::open(&a.history, &a.station, &a.cell)?;
     write_set(&a.out, &cell.krl.program, &files)?;

@@ -7,8 +7,9 @@
 //! a digit, not keywords, unique ignoring case (hole names are sanitised and two that meet
 //! are refused); ASCII only; CRLF line endings; numbers with exactly three decimals, no
 //! exponent, no `-0.000`; declarations before statements; every point a `.src` moves to is
-//! declared in its `.dat`. [`check`] verifies these rules (and the KRL structure) on any
-//! text, independently of how it was made.
+//! declared in its `.dat`. [`lint`] checks the formatting rules on any text, and [`load`]
+//! loads a generated set with the crate's own KRL loader (names, types, calls), both
+//! independently of how the text was made.
 //!
 //! Conventions: the TCP target of a hole is its surface position; the tool's X axis (the
 //! KUKA tool direction) points into the material, i.e. along −axis of the hole (the CSV
@@ -20,6 +21,7 @@
 pub mod controller;
 mod drill;
 pub mod lint;
+pub mod load;
 pub mod names;
 pub mod num;
 pub mod rsi_context;

@@ -710,6 +710,27 @@ fn refuse_stale_scans(journal: &Path, fresh: bool) -> Result<(), WorkflowError> 
     Ok(())
 }
 
+/// What `compensate` does with a correction its plausibility check (or the rehearsal's
+/// consistency check) refuses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Plausibility {
+    /// Refuse it (the default).
+    #[default]
+    Enforce,
+    /// Write it, marked `forced` in reentry.json (`compensate --force`).
+    Override,
+}
+
+impl Plausibility {
+    /// [`Self::Override`] when `force` (a `--force` flag), else [`Self::Enforce`].
+    pub fn overridden_if(force: bool) -> Self {
+        match force {
+            true => Self::Override,
+            false => Self::Enforce,
+        }
+    }
+}
+
 /// Compensate a re-entry and write reentry.json to `out`. An interrupted run resumes
 /// from its journal only within [`MAX_SCAN_RESUME_AGE`].
 pub async fn run_compensate(
@@ -717,7 +738,7 @@ pub async fn run_compensate(
     opts: &StageOptions,
     station_path: &Path,
     out: &Path,
-    force: bool,
+    plausibility: Plausibility,
     dev: &mut Devices,
     progress: &dyn Progress,
 ) -> Result<Compensation, WorkflowError> {
@@ -763,7 +784,7 @@ pub async fn run_compensate(
             nalgebra::Matrix6::from_fn(|i, j| station.covariance[i][j]),
             station.product_in_tracker(station_path)?,
         ),
-        force,
+        force: plausibility == Plausibility::Override,
         provenance,
     };
     let (link, scanner) = dev.scanner()?;

@@ -3,7 +3,13 @@
 //! strictly: a system name it does not model is an error, and a warning refuses the set.
 //! Non-KRL files (XML, the RSI context) are not KRL's to check.
 
-use krl::render::KrlFile;
+use super::KrlFile;
+
+/// The KRL loader refused a generated set: its first error or warning, naming the file and
+/// line.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("generated KRL refused by the KRL loader: {0}")]
+pub struct Refused(pub String);
 
 /// Whether `name` is a KRL module file (`.src`, `.dat`, `.sub`).
 fn is_krl(name: &str) -> bool {
@@ -15,7 +21,7 @@ fn is_krl(name: &str) -> bool {
 /// modules); the first problem as an error naming the file and line. `linked` names the
 /// global procedures without parameters that other programs on the controller provide
 /// (the RSI program calls the drilling program's main routine).
-pub fn check_program(files: &[&KrlFile], linked: &[&str]) -> anyhow::Result<()> {
+pub fn check_program(files: &[&KrlFile], linked: &[&str]) -> Result<(), Refused> {
     // Borrowed: the rendered texts (28 MB for 100 000 holes) are not copied.
     let set: Vec<(&str, &str)> = files
         .iter()
@@ -25,22 +31,26 @@ pub fn check_program(files: &[&KrlFile], linked: &[&str]) -> anyhow::Result<()> 
     if set.is_empty() {
         return Ok(());
     }
-    let opts = krl::LoadOptions { strict: true };
-    let mut externals = krl::kuka_externals();
-    externals.extend(linked.iter().map(|n| krl::Signature::new(n, &[], 0, None)));
+    let opts = crate::LoadOptions { strict: true };
+    let mut externals = crate::kuka_externals();
+    externals.extend(
+        linked
+            .iter()
+            .map(|n| crate::Signature::new(n, &[], 0, None)),
+    );
     // Checked as loaded, without keeping the executable program (nothing runs it here).
-    let warnings = krl::Program::check_texts(&set, &externals, opts)
-        .map_err(|e| anyhow::anyhow!("generated KRL refused by the KRL loader: {e}"))?;
-    if let Some(w) = warnings.first() {
-        anyhow::bail!("generated KRL refused by the KRL loader: {w}");
+    let warnings =
+        crate::Program::check_texts(&set, &externals, opts).map_err(|e| Refused(e.to_string()))?;
+    match warnings.first() {
+        Some(w) => Err(Refused(w.to_string())),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Load each program of `files` on its own: `NAME.src` with `NAME.dat` (the controller
 /// files: the EKI server and the RSI program are separate programs), with `linked` as in
 /// [`check_program`].
-pub fn check_each_program(files: &[KrlFile], linked: &[&str]) -> anyhow::Result<()> {
+pub fn check_each_program(files: &[KrlFile], linked: &[&str]) -> Result<(), Refused> {
     let stem = |n: &str| {
         n.rsplit_once('.')
             .map_or(n, |(s, _)| s)
@@ -67,7 +77,7 @@ mod tests {
 
     fn golden(dir: &str) -> Vec<KrlFile> {
         let d = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../krl/tests/golden")
+            .join("tests/golden")
             .join(dir);
         let mut v: Vec<KrlFile> = std::fs::read_dir(&d)
             .into_iter()
