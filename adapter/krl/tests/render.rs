@@ -1,7 +1,7 @@
 //! KRL drilling programs: golden files of a small cell (regenerate with
-//! `UPDATE_GOLDEN=1 cargo test -p reentry-krl --test render`), the structural checker on
-//! everything generated and on broken variants, the geometry read back from the text, the
-//! refusals, and 100 000 holes.
+//! `UPDATE_GOLDEN=1 cargo test -p reentry-krl --test render`), the formatting lint and the
+//! KRL loader on everything generated and on broken variants, the geometry read back from
+//! the text, the refusals, and 100 000 holes.
 #![allow(clippy::field_reassign_with_default)]
 
 use krl::render::lint::check_files;
