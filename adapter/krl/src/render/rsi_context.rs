@@ -272,6 +272,79 @@ impl RsiContext {
     /// is `config_file`. Refuses a config that lacks an `RKorr`, `AK` or `Stop` channel.
     pub fn for_cell(cell: &Cell, config: &RsiConfig, config_file: &str) -> Result<Self, KrlError> {
         let g = cell.controller.rsi;
+        let links = ReceiveLinks::from_config(g, config)?;
+        let (t, r, ax) = (
+            cell.rsi.max_translation_mm,
+            cell.rsi.max_rotation_deg,
+            cell.rsi.max_axis_deg,
+        );
+        let objects = vec![
+            object(
+                g,
+                ObjKind::Ethernet,
+                vec![],
+                ethernet_params(g, cell, config_file),
+            ),
+            object(g, ObjKind::PosCorr, links.pos, {
+                let mut v = indexed(g, ObjKind::PosCorr, pos_corr_limits(t, r));
+                // The correction is in the base frame (enumeration value 1).
+                v.push(Param {
+                    name: "RefCorrSys".into(),
+                    index: u32::from(!g.uses_rsix()),
+                    value: "1".into(),
+                    runtime: Some(false),
+                });
+                v
+            }),
+            object(
+                g,
+                ObjKind::PosCorrMon,
+                vec![],
+                indexed(
+                    g,
+                    ObjKind::PosCorrMon,
+                    vec![
+                        ("MaxTrans".into(), num_up(3f64.sqrt() * t)),
+                        ("MaxRotAngle".into(), num_up(3.0 * r)),
+                    ],
+                ),
+            ),
+            object(
+                g,
+                ObjKind::AxisCorr,
+                links.ax,
+                indexed(g, ObjKind::AxisCorr, axis_corr_limits(ax)),
+            ),
+            object(
+                g,
+                ObjKind::AxisCorrMon,
+                vec![],
+                indexed(g, ObjKind::AxisCorrMon, axis_mon_limits(ax)),
+            ),
+            object(g, ObjKind::Stop, links.stop, vec![]),
+        ];
+        Ok(Self {
+            generation: g,
+            objects,
+        })
+    }
+
+    /// The first object of a kind.
+    pub fn object(&self, kind: ObjKind) -> Option<&RsiObject> {
+        self.objects.iter().find(|o| o.kind == kind)
+    }
+}
+
+/// The input links of POSCORR (`RKorr`), AXISCORR (`AK`) and STOP (`Stop`).
+struct ReceiveLinks {
+    pos: Vec<Link>,
+    ax: Vec<Link>,
+    stop: Vec<Link>,
+}
+
+impl ReceiveLinks {
+    /// The links to the Ethernet object's outputs, from the RECEIVE list of `config`.
+    fn from_config(g: RsiGeneration, config: &RsiConfig) -> Result<Self, KrlError> {
         let channel = |tag: &str| {
             config
                 .receive
@@ -305,87 +378,47 @@ impl RsiContext {
             ax_in.push(link(i, &format!("AK.{a}"))?);
         }
         let stop_in = vec![link(0, "Stop")?];
-        let (t, r, ax) = (
-            cell.rsi.max_translation_mm,
-            cell.rsi.max_rotation_deg,
-            cell.rsi.max_axis_deg,
-        );
-        let p = |name: String, value: String| (name, value);
-        let mut pos = Vec::new();
-        for c in xyz() {
-            pos.push(p(format!("LowerLim{c}"), num(-t)));
-        }
-        for c in xyz() {
-            pos.push(p(format!("UpperLim{c}"), num(t)));
-        }
-        pos.push(p("MaxRotAngle".into(), num_up(3.0 * r)));
-        let mut axp = Vec::new();
-        for a in protocols::AXIS_NAMES {
-            axp.push(p(format!("LowerLim{a}"), num(-ax)));
-        }
-        for a in protocols::AXIS_NAMES {
-            axp.push(p(format!("UpperLim{a}"), num(ax)));
-        }
-        let mut axmon: Vec<_> = protocols::AXIS_NAMES
-            .iter()
-            .map(|a| p(format!("Max{a}"), num(ax)))
-            .collect();
-        axmon.extend((1..=6).map(|e| p(format!("MaxE{e}"), num(ax))));
-        let objects = vec![
-            object(
-                g,
-                ObjKind::Ethernet,
-                vec![],
-                ethernet_params(g, cell, config_file),
-            ),
-            object(g, ObjKind::PosCorr, pos_in, {
-                let mut v = indexed(g, ObjKind::PosCorr, pos);
-                // The correction is in the base frame (enumeration value 1).
-                v.push(Param {
-                    name: "RefCorrSys".into(),
-                    index: u32::from(!g.uses_rsix()),
-                    value: "1".into(),
-                    runtime: Some(false),
-                });
-                v
-            }),
-            object(
-                g,
-                ObjKind::PosCorrMon,
-                vec![],
-                indexed(
-                    g,
-                    ObjKind::PosCorrMon,
-                    vec![
-                        p("MaxTrans".into(), num_up(3f64.sqrt() * t)),
-                        p("MaxRotAngle".into(), num_up(3.0 * r)),
-                    ],
-                ),
-            ),
-            object(
-                g,
-                ObjKind::AxisCorr,
-                ax_in,
-                indexed(g, ObjKind::AxisCorr, axp),
-            ),
-            object(
-                g,
-                ObjKind::AxisCorrMon,
-                vec![],
-                indexed(g, ObjKind::AxisCorrMon, axmon),
-            ),
-            object(g, ObjKind::Stop, stop_in, vec![]),
-        ];
         Ok(Self {
-            generation: g,
-            objects,
+            pos: pos_in,
+            ax: ax_in,
+            stop: stop_in,
         })
     }
+}
 
-    /// The first object of a kind.
-    pub fn object(&self, kind: ObjKind) -> Option<&RsiObject> {
-        self.objects.iter().find(|o| o.kind == kind)
+/// POSCORR's limits: ∓`t` on X Y Z, the total rotation angle 3·`r`.
+fn pos_corr_limits(t: f64, r: f64) -> Vec<(String, String)> {
+    let mut pos = Vec::new();
+    for c in xyz() {
+        pos.push((format!("LowerLim{c}"), num(-t)));
     }
+    for c in xyz() {
+        pos.push((format!("UpperLim{c}"), num(t)));
+    }
+    pos.push(("MaxRotAngle".into(), num_up(3.0 * r)));
+    pos
+}
+
+/// AXISCORR's limits: ∓`ax` on every axis.
+fn axis_corr_limits(ax: f64) -> Vec<(String, String)> {
+    let mut axp = Vec::new();
+    for a in protocols::AXIS_NAMES {
+        axp.push((format!("LowerLim{a}"), num(-ax)));
+    }
+    for a in protocols::AXIS_NAMES {
+        axp.push((format!("UpperLim{a}"), num(ax)));
+    }
+    axp
+}
+
+/// AXISCORRMON's maxima: `ax` on every axis and every external axis.
+fn axis_mon_limits(ax: f64) -> Vec<(String, String)> {
+    let mut axmon: Vec<_> = protocols::AXIS_NAMES
+        .iter()
+        .map(|a| (format!("Max{a}"), num(ax)))
+        .collect();
+    axmon.extend((1..=6).map(|e| (format!("MaxE{e}"), num(ax))));
+    axmon
 }
 
 fn object(g: RsiGeneration, kind: ObjKind, inputs: Vec<Link>, params: Vec<Param>) -> RsiObject {
