@@ -37,7 +37,7 @@ use protocols::eki::config::{
 use protocols::eki::message::{MAX_BASE, MAX_TOOL, Op, Status, code};
 use protocols::rsi::config::RsiConfig;
 use reentry_metrology::error::{Error, Result};
-use reentry_station::cell::Cell;
+use reentry_station::cell::{Cell, RsiGeneration};
 use std::net::SocketAddr;
 
 /// EKI channel name = name of the EthernetKRL config file without `.xml`.
@@ -246,6 +246,262 @@ fn cmd_target(tag: &str, ty: EkiType) -> Result<(String, &'static str), KrlError
     Ok((target, getter))
 }
 
+/// The EKI server's tables, from the protocol's own: its `<Cmd>` getters and the
+/// presence flags it tests, its `<Ack>` setters, the `Op` numbers and the codes.
+struct EkiServer {
+    cmd: CmdFields,
+    ack: AckFields,
+    ops: Vec<(&'static str, usize)>,
+    no: OpNos,
+    codes: Codes,
+}
+
+/// The `<Cmd>` side of the server: one getter per tag, and the flag indices it tests.
+struct CmdFields {
+    gets: Vec<GetField>,
+    id_idx: usize,
+    op_idx: usize,
+    has: Has,
+}
+
+/// The `<Ack>` side of the server: its setters by group, and the tags it writes itself.
+struct AckFields {
+    head: Vec<SetField>,
+    last: SetField,
+    pos: Vec<SetField>,
+    axis: Vec<SetField>,
+    msg_tag: &'static str,
+    status_tag: &'static str,
+}
+
+impl CmdFields {
+    /// A getter for every tag of `CMD_TAGS`; refuses a table that lacks a field read.
+    fn from_protocol() -> Result<Self, KrlError> {
+        let mut gets = Vec::new();
+        let (mut id_idx, mut op_idx) = (0, 0);
+        let mut has = Has {
+            vel: 0,
+            base: 0,
+            tool: 0,
+            s: 0,
+            t: 0,
+            axis: Vec::new(),
+            pos: Vec::new(),
+        };
+        for (i, (tag, ty)) in CMD_TAGS.iter().enumerate() {
+            let idx = i + 1;
+            let (target, getter) = cmd_target(tag, *ty)?;
+            match *tag {
+                "Cmd/@Id" => id_idx = idx,
+                "Cmd/@Op" => op_idx = idx,
+                "Cmd/@Vel" => has.vel = idx,
+                "Cmd/@Base" => has.base = idx,
+                "Cmd/@Tool" => has.tool = idx,
+                "Cmd/Pos/@S" => has.s = idx,
+                "Cmd/Pos/@T" => has.t = idx,
+                t if t.starts_with("Cmd/Axis/") => has.axis.push(idx),
+                _ => has.pos.push(idx),
+            }
+            gets.push(GetField {
+                idx,
+                tag,
+                getter,
+                target,
+            });
+        }
+        if [id_idx, op_idx, has.vel, has.base, has.tool, has.s, has.t].contains(&0)
+            || has.axis.len() != 6
+            || has.pos.len() != 6
+        {
+            return Err(setting(
+                "protocols",
+                "CMD_TAGS lacks a field the server reads",
+            ));
+        }
+        Ok(Self {
+            gets,
+            id_idx,
+            op_idx,
+            has,
+        })
+    }
+}
+
+impl AckFields {
+    /// A setter for every tag of `ACK_TAGS`; refuses a table that lacks a tag written.
+    fn from_protocol() -> Result<Self, KrlError> {
+        let mut head = Vec::new();
+        let mut last = None;
+        let mut pos = Vec::new();
+        let mut axis = Vec::new();
+        let mut msg_tag = None;
+        let mut status_tag = None;
+        for tag in ACK_TAGS {
+            let f = |setter: &'static str, source: String| SetField {
+                tag,
+                setter,
+                source,
+            };
+            match tag {
+                "Ack/@Id" => head.push(f("EKI_SetInt", "CMD_ID".into())),
+                "Ack/@Status" => status_tag = Some(tag),
+                "Ack/@Code" => head.push(f("EKI_SetInt", "CODE".into())),
+                "Ack/@Last" => last = Some(f("EKI_SetInt", "LAST_ID".into())),
+                "Ack/Msg" => msg_tag = Some(tag),
+                t => match (t.strip_prefix("Ack/Pos/@"), t.strip_prefix("Ack/Axis/@")) {
+                    (Some(c @ ("S" | "T")), _) => pos.push(f("EKI_SetInt", format!("ACT_POS.{c}"))),
+                    (Some(c), _) if protocols::Cartesian::NAMES.contains(&c) => {
+                        pos.push(f("EKI_SetReal", format!("ACT_POS.{c}")))
+                    }
+                    (_, Some(a)) if protocols::AXIS_NAMES.contains(&a) => {
+                        axis.push(f("EKI_SetReal", format!("ACT_AX.{a}")))
+                    }
+                    _ => return Err(drift(tag)),
+                },
+            }
+        }
+        let (Some(last), Some(msg_tag), Some(status_tag)) = (last, msg_tag, status_tag) else {
+            return Err(setting(
+                "protocols",
+                "ACK_TAGS lacks Ack/@Last, Ack/@Status or Ack/Msg",
+            ));
+        };
+        Ok(Self {
+            head,
+            last,
+            pos,
+            axis,
+            msg_tag,
+            status_tag,
+        })
+    }
+}
+
+impl EkiServer {
+    /// The tables of the protocols crate, checked against what the template knows.
+    fn from_protocol() -> Result<Self, KrlError> {
+        let cmd = CmdFields::from_protocol()?;
+        let ack = AckFields::from_protocol()?;
+        let ops: Vec<(&'static str, usize)> = Op::NAMES
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (*n, i + 1))
+            .collect();
+        let no = OpNos {
+            ptp_axis: op_no("PTP_AXIS")?,
+            ptp: op_no("PTP")?,
+            lin: op_no("LIN")?,
+            get_pose: op_no("GET_POSE")?,
+            set_base: op_no("SET_BASE")?,
+            set_tool: op_no("SET_TOOL")?,
+            last: op_no("LAST")?,
+            ping: op_no("PING")?,
+        };
+        let codes = Codes {
+            ok: code::OK,
+            malformed: code::MALFORMED,
+            unknown_op: code::UNKNOWN_OP,
+            out_of_range: code::OUT_OF_RANGE,
+            unreachable: code::UNREACHABLE,
+            stale_id: code::STALE_ID,
+        };
+        Ok(Self {
+            cmd,
+            ack,
+            ops,
+            no,
+            codes,
+        })
+    }
+
+    /// The `.src` template filled with these tables.
+    fn src<'a>(&'a self, comments: &'a [String], tool: u32) -> EkiServerSrc<'a> {
+        EkiServerSrc {
+            name: EKI_PROGRAM,
+            comments,
+            ch: EKI_CHANNEL,
+            cmd_flag: DEFAULT_CMD_FLAG,
+            alive_flag: DEFAULT_ALIVE_FLAG,
+            tool,
+            ops: &self.ops,
+            no: &self.no,
+            code: &self.codes,
+            has: &self.cmd.has,
+            id_idx: self.cmd.id_idx,
+            op_idx: self.cmd.op_idx,
+            gets: &self.cmd.gets,
+            head: &self.ack.head,
+            last: &self.ack.last,
+            pos: &self.ack.pos,
+            axis: &self.ack.axis,
+            msg_tag: self.ack.msg_tag,
+            status_tag: self.ack.status_tag,
+            done: Status::Done.as_str(),
+            error: Status::Error.as_str(),
+            max_base: MAX_BASE,
+            max_tool: MAX_TOOL,
+        }
+    }
+}
+
+/// The EKI server's header comments.
+fn eki_comments(version: &str, station: &str, port: u16) -> Vec<String> {
+    vec![
+        format!("reentry {version}: EKI command server for station {station}"),
+        format!(
+            "EKI channel {EKI_CHANNEL} (C:\\KRC\\ROBOTER\\Config\\User\\Common\\EthernetKRL\\{EKI_CHANNEL}.xml), TCP server on port {port}"
+        ),
+        format!(
+            "$FLAG[{DEFAULT_CMD_FLAG}]: a whole Cmd arrived; $FLAG[{DEFAULT_ALIVE_FLAG}]: a client is connected"
+        ),
+        "one Cmd at a time: read, check, execute, answer one Ack with the same Id".into(),
+        "LAST_ID: Id of the last completed state-changing command (0 at start)".into(),
+    ]
+}
+
+/// The RSI program's header comments.
+fn rsi_comments(version: &str, program: &str, g: RsiGeneration) -> Vec<String> {
+    let ids = |k: ObjKind| k.object_id(g);
+    vec![
+        format!("reentry {version}: runs {program} with the live re-entry correction (RSI)"),
+        format!(
+            "context {} (RSI {}): {} (config {RSI_CONFIG_FILE}), {} (RKorr), {} (AK), {}, {}, {}",
+            rsi_context::runtime_file(g),
+            g.as_str(),
+            ids(ObjKind::Ethernet),
+            ids(ObjKind::PosCorr),
+            ids(ObjKind::AxisCorr),
+            ids(ObjKind::PosCorrMon),
+            ids(ObjKind::AxisCorrMon),
+            ids(ObjKind::Stop)
+        ),
+        format!(
+            "{program} must hold the calibrated product frame (reentry krl without --correction): RSI adds the correction"
+        ),
+        "per-cycle step limits are applied by the adapter (cell [rsi] max_step_mm/max_step_deg)"
+            .into(),
+    ]
+}
+
+/// The formatting rules on every file, and ASCII in the XML and RSI files.
+fn check_output(files: &[KrlFile]) -> Result<(), KrlError> {
+    // The formatting rules; the KRL loader (names, types, calls: the RSI program calls
+    // the drilling program, which lives in its own files) runs where the files are written.
+    super::lint::check_files(files).map_err(|e| KrlError::Invalid {
+        file: e.file.clone(),
+        reason: e.to_string(),
+    })?;
+    for f in files {
+        if (f.name.ends_with(".xml") || f.name.contains(".rsi")) && !f.contents.is_ascii() {
+            return Err(KrlError::Invalid {
+                file: f.name.clone(),
+                reason: "not ASCII".into(),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Render the controller files for `cell` (the RSI address as in [`rsi_config`]).
 pub fn render_controller_files(cell: &Cell, adapter_ip: Option<&str>) -> Result<Vec<KrlFile>> {
     let eki = eki_config(cell)?;
@@ -268,141 +524,15 @@ pub fn render_controller_files(cell: &Cell, adapter_ip: Option<&str>) -> Result<
     let station = printable(&cell.name);
 
     // The EKI server, from the protocol's own tables.
-    let mut gets = Vec::new();
-    let (mut id_idx, mut op_idx) = (0, 0);
-    let mut has = Has {
-        vel: 0,
-        base: 0,
-        tool: 0,
-        s: 0,
-        t: 0,
-        axis: Vec::new(),
-        pos: Vec::new(),
-    };
-    for (i, (tag, ty)) in CMD_TAGS.iter().enumerate() {
-        let idx = i + 1;
-        let (target, getter) = cmd_target(tag, *ty)?;
-        match *tag {
-            "Cmd/@Id" => id_idx = idx,
-            "Cmd/@Op" => op_idx = idx,
-            "Cmd/@Vel" => has.vel = idx,
-            "Cmd/@Base" => has.base = idx,
-            "Cmd/@Tool" => has.tool = idx,
-            "Cmd/Pos/@S" => has.s = idx,
-            "Cmd/Pos/@T" => has.t = idx,
-            t if t.starts_with("Cmd/Axis/") => has.axis.push(idx),
-            _ => has.pos.push(idx),
-        }
-        gets.push(GetField {
-            idx,
-            tag,
-            getter,
-            target,
-        });
-    }
-    if [id_idx, op_idx, has.vel, has.base, has.tool, has.s, has.t].contains(&0)
-        || has.axis.len() != 6
-        || has.pos.len() != 6
-    {
-        return Err(setting("protocols", "CMD_TAGS lacks a field the server reads").into());
-    }
-    let mut head = Vec::new();
-    let mut last = None;
-    let mut pos = Vec::new();
-    let mut axis = Vec::new();
-    let mut msg_tag = None;
-    let mut status_tag = None;
-    for tag in ACK_TAGS {
-        let f = |setter: &'static str, source: String| SetField {
-            tag,
-            setter,
-            source,
-        };
-        match tag {
-            "Ack/@Id" => head.push(f("EKI_SetInt", "CMD_ID".into())),
-            "Ack/@Status" => status_tag = Some(tag),
-            "Ack/@Code" => head.push(f("EKI_SetInt", "CODE".into())),
-            "Ack/@Last" => last = Some(f("EKI_SetInt", "LAST_ID".into())),
-            "Ack/Msg" => msg_tag = Some(tag),
-            t => match (t.strip_prefix("Ack/Pos/@"), t.strip_prefix("Ack/Axis/@")) {
-                (Some(c @ ("S" | "T")), _) => pos.push(f("EKI_SetInt", format!("ACT_POS.{c}"))),
-                (Some(c), _) if protocols::Cartesian::NAMES.contains(&c) => {
-                    pos.push(f("EKI_SetReal", format!("ACT_POS.{c}")))
-                }
-                (_, Some(a)) if protocols::AXIS_NAMES.contains(&a) => {
-                    axis.push(f("EKI_SetReal", format!("ACT_AX.{a}")))
-                }
-                _ => return Err(drift(tag).into()),
-            },
-        }
-    }
-    let (Some(last), Some(msg_tag), Some(status_tag)) = (last, msg_tag, status_tag) else {
-        return Err(setting(
-            "protocols",
-            "ACK_TAGS lacks Ack/@Last, Ack/@Status or Ack/Msg",
-        )
-        .into());
-    };
-    let ops: Vec<(&'static str, usize)> = Op::NAMES
-        .iter()
-        .enumerate()
-        .map(|(i, n)| (*n, i + 1))
-        .collect();
-    let no = OpNos {
-        ptp_axis: op_no("PTP_AXIS")?,
-        ptp: op_no("PTP")?,
-        lin: op_no("LIN")?,
-        get_pose: op_no("GET_POSE")?,
-        set_base: op_no("SET_BASE")?,
-        set_tool: op_no("SET_TOOL")?,
-        last: op_no("LAST")?,
-        ping: op_no("PING")?,
-    };
-    let codes = Codes {
-        ok: code::OK,
-        malformed: code::MALFORMED,
-        unknown_op: code::UNKNOWN_OP,
-        out_of_range: code::OUT_OF_RANGE,
-        unreachable: code::UNREACHABLE,
-        stale_id: code::STALE_ID,
-    };
+    let server = EkiServer::from_protocol()?;
     let port = eki
         .internal
         .port
         .unwrap_or(protocols::eki::config::DEFAULT_EKI_PORT);
-    let eki_comments = vec![
-        format!("reentry {version}: EKI command server for station {station}"),
-        format!(
-            "EKI channel {EKI_CHANNEL} (C:\\KRC\\ROBOTER\\Config\\User\\Common\\EthernetKRL\\{EKI_CHANNEL}.xml), TCP server on port {port}"
-        ),
-        format!(
-            "$FLAG[{DEFAULT_CMD_FLAG}]: a whole Cmd arrived; $FLAG[{DEFAULT_ALIVE_FLAG}]: a client is connected"
-        ),
-        "one Cmd at a time: read, check, execute, answer one Ack with the same Id".into(),
-        "LAST_ID: Id of the last completed state-changing command (0 at start)".into(),
-    ];
+    let eki_comments = eki_comments(version, &station, port);
     let g = cell.controller.rsi;
     let context = RsiContext::for_cell(cell, &rsi, RSI_CONFIG_FILE)?;
-    let ids = |k: ObjKind| k.object_id(g);
-    let rsi_comments = vec![
-        format!("reentry {version}: runs {program} with the live re-entry correction (RSI)"),
-        format!(
-            "context {} (RSI {}): {} (config {RSI_CONFIG_FILE}), {} (RKorr), {} (AK), {}, {}, {}",
-            rsi_context::runtime_file(g),
-            g.as_str(),
-            ids(ObjKind::Ethernet),
-            ids(ObjKind::PosCorr),
-            ids(ObjKind::AxisCorr),
-            ids(ObjKind::PosCorrMon),
-            ids(ObjKind::AxisCorrMon),
-            ids(ObjKind::Stop)
-        ),
-        format!(
-            "{program} must hold the calibrated product frame (reentry krl without --correction): RSI adds the correction"
-        ),
-        "per-cycle step limits are applied by the adapter (cell [rsi] max_step_mm/max_step_deg)"
-            .into(),
-    ];
+    let rsi_comments = rsi_comments(version, program, g);
     let on_args = match (g.uses_rsix(), cell.controller.rsi_cycle_ms) {
         (false, _) => "#ABSOLUTE",
         (true, 12) => "#ABSOLUTE, #IPO",
@@ -416,38 +546,14 @@ pub fn render_controller_files(cell: &Cell, adapter_ip: Option<&str>) -> Result<
         },
         render(
             &format!("{EKI_PROGRAM}.src"),
-            &EkiServerSrc {
-                name: EKI_PROGRAM,
-                comments: &eki_comments,
-                ch: EKI_CHANNEL,
-                cmd_flag: DEFAULT_CMD_FLAG,
-                alive_flag: DEFAULT_ALIVE_FLAG,
-                tool,
-                ops: &ops,
-                no: &no,
-                code: &codes,
-                has: &has,
-                id_idx,
-                op_idx,
-                gets: &gets,
-                head: &head,
-                last: &last,
-                pos: &pos,
-                axis: &axis,
-                msg_tag,
-                status_tag,
-                done: Status::Done.as_str(),
-                error: Status::Error.as_str(),
-                max_base: MAX_BASE,
-                max_tool: MAX_TOOL,
-            },
+            &server.src(&eki_comments, tool),
         )?,
         render(
             &format!("{EKI_PROGRAM}.dat"),
             &EkiServerDat {
                 name: EKI_PROGRAM,
                 comments: &eki_comments[..1],
-                n_fields: gets.len(),
+                n_fields: server.cmd.gets.len(),
             },
         )?,
         KrlFile {
@@ -478,21 +584,7 @@ pub fn render_controller_files(cell: &Cell, adapter_ip: Option<&str>) -> Result<
         )?,
     ];
     files.extend(context_files(&context));
-    // The formatting rules; the KRL loader (names, types, calls: the RSI program calls
-    // the drilling program, which lives in its own files) runs where the files are written.
-    super::lint::check_files(&files).map_err(|e| KrlError::Invalid {
-        file: e.file.clone(),
-        reason: e.to_string(),
-    })?;
-    for f in &mut files {
-        if (f.name.ends_with(".xml") || f.name.contains(".rsi")) && !f.contents.is_ascii() {
-            return Err(KrlError::Invalid {
-                file: f.name.clone(),
-                reason: "not ASCII".into(),
-            }
-            .into());
-        }
-    }
+    check_output(&files)?;
     Ok(files)
 }
 
