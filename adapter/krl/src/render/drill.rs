@@ -138,26 +138,62 @@ pub fn set_base_program(program: &str) -> String {
     derived(program, "_BASE")
 }
 
-/// Render the drilling program for `holes` (in {P}).
-///
-/// `product_in_base` is the product frame in the current robot base: ΔT·B_T_P after a
-/// re-entry (`reentry.json` `product_in_base`), or B_T_P (`station.json`) without one. In
-/// mode `base` it becomes `BASE_DATA[controller.base]` (the set-base program) and the
-/// holes stay in {P}; in mode `points` it is baked into every coordinate.
-///
-/// The rules are enforced while rendering (identifiers, numbers, ASCII, CRLF); the
-/// formatting lint [`super::lint::check_files`] and the KRL loader ([`crate::Program`],
-/// strict) verify the result (the tests run both on every rendered program; `reentry krl`
-/// runs both before writing).
-pub fn render_drilling(
-    cell: &Cell,
-    holes: &[Hole],
-    product_in_base: &Transform,
-    mode: Mode,
-) -> Result<Vec<KrlFile>, KrlError> {
+/// The checked settings of a drilling program: the roll reference (unit), the cycle, the
+/// main program's settings and the home axes.
+struct Settings {
+    reference: Vector3<f64>,
+    cycle: Cycle,
+    main: MainPart,
+    home: [Fixed3; 6],
+}
+
+impl Settings {
+    /// The cell's `[krl]` and controller settings, checked against their ranges.
+    fn check(cell: &Cell, holes: &[Hole], mode: Mode) -> Result<Self, KrlError> {
+        let k = &cell.krl;
+        let reference = check_ranges(cell, holes, mode)?;
+        let cycle = Cycle {
+            out: k.drill_out,
+            done: k.done_in,
+            timer: k.drill_timer,
+            timeout_ms: (k.drill_timeout_s * 1000.0).round() as u64,
+            timeout_s: fx(k.drill_timeout_s, || "krl.drill_timeout_s".into())?,
+        };
+        let base_no = cell.controller.base;
+        let main_part = MainPart {
+            tool: u32::from(cell.controller.tool),
+            base_stmt: match mode {
+                Mode::Base => format!("$BASE = BASE_DATA[{base_no}]"),
+                Mode::Points => "$BASE = $NULLFRAME".into(),
+            },
+            vel_ptp: fx(k.vel_ptp_pct, || "krl.vel_ptp_pct".into())?,
+            vel_cp: fx(k.vel_cp_m_s, || "krl.vel_cp_m_s".into())?,
+        };
+        if !(main_part.vel_ptp.value() > 0.0 && main_part.vel_ptp.value() <= 100.0) {
+            return Err(setting("krl.vel_ptp_pct", "must be in (0, 100] %"));
+        }
+        if !(main_part.vel_cp.value() > 0.0 && main_part.vel_cp.value() <= 3.0) {
+            return Err(setting("krl.vel_cp_m_s", "must be in (0, 3] m/s"));
+        }
+        let home_j = cell.calibration.home;
+        let mut home = [Fixed3::default(); 6];
+        for (i, (h, v)) in home.iter_mut().zip(home_j).enumerate() {
+            *h = fx(v, || format!("calibration.home[A{}]", i + 1))?;
+        }
+        Ok(Self {
+            reference,
+            cycle,
+            main: main_part,
+            home,
+        })
+    }
+}
+
+/// The program name, the holes and the numbers before any is written: returns the roll
+/// reference as a unit vector.
+fn check_ranges(cell: &Cell, holes: &[Hole], mode: Mode) -> Result<Vector3<f64>, KrlError> {
     let k = &cell.krl;
-    let program = k.program.as_str();
-    check_ident("krl.program", program)?;
+    check_ident("krl.program", k.program.as_str())?;
     if holes.is_empty() {
         return Err(setting("holes", "no holes to drill"));
     }
@@ -201,91 +237,90 @@ pub fn render_drilling(
     if !(k.approach_mm.is_finite() && k.approach_mm >= 0.0) {
         return Err(setting("krl.approach_mm", "must be ≥ 0"));
     }
-    let cycle = Cycle {
-        out: k.drill_out,
-        done: k.done_in,
-        timer: k.drill_timer,
-        timeout_ms: (k.drill_timeout_s * 1000.0).round() as u64,
-        timeout_s: fx(k.drill_timeout_s, || "krl.drill_timeout_s".into())?,
-    };
-    let main_part = MainPart {
-        tool: u32::from(tool_no),
-        base_stmt: match mode {
-            Mode::Base => format!("$BASE = BASE_DATA[{base_no}]"),
-            Mode::Points => "$BASE = $NULLFRAME".into(),
-        },
-        vel_ptp: fx(k.vel_ptp_pct, || "krl.vel_ptp_pct".into())?,
-        vel_cp: fx(k.vel_cp_m_s, || "krl.vel_cp_m_s".into())?,
-    };
-    if !(main_part.vel_ptp.value() > 0.0 && main_part.vel_ptp.value() <= 100.0) {
-        return Err(setting("krl.vel_ptp_pct", "must be in (0, 100] %"));
-    }
-    if !(main_part.vel_cp.value() > 0.0 && main_part.vel_cp.value() <= 3.0) {
-        return Err(setting("krl.vel_cp_m_s", "must be in (0, 3] m/s"));
-    }
-    let home_j = cell.calibration.home;
-    let mut home = [Fixed3::default(); 6];
-    for (i, (h, v)) in home.iter_mut().zip(home_j).enumerate() {
-        *h = fx(v, || format!("calibration.home[A{}]", i + 1))?;
-    }
+    Ok(reference)
+}
 
-    // Identifiers: fixed names first, then two per hole.
-    let modular = holes.len() > k.holes_per_module;
-    let n_modules = holes.len().div_ceil(k.holes_per_module);
-    let width = n_modules.to_string().len().max(3);
-    let module_names: Vec<String> = if modular {
-        (1..=n_modules)
-            .map(|i| derived(program, &format!("_M{i:0width$}")))
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let base_name = set_base_program(program);
-    let mut owners: Vec<&str> = Vec::with_capacity(n_modules + 6);
-    let mut reg = Registry::with_capacity(n_modules + 6);
-    let take = |reg: &mut Registry,
-                owners: &mut Vec<&str>,
-                ident: &str,
-                tag: usize|
-     -> Result<(), KrlError> {
-        reg.take(ident, tag).map_err(|first| KrlError::Collision {
-            ident: ident.to_string(),
-            first: owners[first].to_string(),
-            second: owners[tag].to_string(),
+/// The program's fixed identifiers: the module split, the derived names, and every fixed
+/// name with what it is.
+struct Names {
+    modular: bool,
+    n_modules: usize,
+    module_names: Vec<String>,
+    base_name: String,
+    fixed: Vec<(String, &'static str)>,
+}
+
+impl Names {
+    /// The fixed names of `program` for `n_holes` holes, checked and unique ignoring case.
+    fn new(
+        program: &str,
+        n_holes: usize,
+        holes_per_module: usize,
+        mode: Mode,
+    ) -> Result<Self, KrlError> {
+        let modular = n_holes > holes_per_module;
+        let n_modules = n_holes.div_ceil(holes_per_module);
+        let width = n_modules.to_string().len().max(3);
+        let module_names: Vec<String> = if modular {
+            (1..=n_modules)
+                .map(|i| derived(program, &format!("_M{i:0width$}")))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let base_name = set_base_program(program);
+        let mut owners: Vec<&str> = Vec::with_capacity(n_modules + 6);
+        let mut reg = Registry::with_capacity(n_modules + 6);
+        let take = |reg: &mut Registry,
+                    owners: &mut Vec<&str>,
+                    ident: &str,
+                    tag: usize|
+         -> Result<(), KrlError> {
+            reg.take(ident, tag).map_err(|first| KrlError::Collision {
+                ident: ident.to_string(),
+                first: owners[first].to_string(),
+                second: owners[tag].to_string(),
+            })
+        };
+        let fixed: Vec<(String, &'static str)> = {
+            let mut v = vec![
+                (program.to_string(), "the program name (krl.program)"),
+                (CYCLE.to_string(), "the drilling-cycle subprogram"),
+                (HOME.to_string(), "the home point"),
+            ];
+            if mode == Mode::Base {
+                v.push((base_name.clone(), "the set-base program"));
+                v.push((BASE_POINT.to_string(), "the product-frame point"));
+            }
+            for m in &module_names {
+                v.push((m.clone(), "a module name"));
+            }
+            v
+        };
+        for (ident, what) in &fixed {
+            check_ident(&format!("{what} (derived from krl.program)"), ident)?;
+            owners.push(what);
+            let tag = owners.len() - 1;
+            take(&mut reg, &mut owners, ident, tag)?;
+        }
+        Ok(Self {
+            modular,
+            n_modules,
+            module_names,
+            base_name,
+            fixed,
         })
-    };
-    let fixed: Vec<(String, &str)> = {
-        let mut v = vec![
-            (program.to_string(), "the program name (krl.program)"),
-            (CYCLE.to_string(), "the drilling-cycle subprogram"),
-            (HOME.to_string(), "the home point"),
-        ];
-        if mode == Mode::Base {
-            v.push((base_name.clone(), "the set-base program"));
-            v.push((BASE_POINT.to_string(), "the product-frame point"));
-        }
-        for m in &module_names {
-            v.push((m.clone(), "a module name"));
-        }
-        v
-    };
-    for (ident, what) in &fixed {
-        check_ident(&format!("{what} (derived from krl.program)"), ident)?;
-        owners.push(what);
-        let tag = owners.len() - 1;
-        take(&mut reg, &mut owners, ident, tag)?;
     }
+}
 
-    // Per hole: names, tool frame, the two points.
-    let (r_b, t_b) = match mode {
-        Mode::Base => (Matrix3::identity(), Vector3::zeros()),
-        Mode::Points => (
-            *product_in_base.rotation.to_rotation_matrix().matrix(),
-            product_in_base.translation.vector,
-        ),
-    };
-    // One key per hole (its two points share the label), unique ignoring case.
-    let hole_what = |h: &Hole| format!("hole `{}` (line {})", printable(&h.name), h.line);
+/// A hole as error messages name it.
+fn hole_what(h: &Hole) -> String {
+    format!("hole `{}` (line {})", printable(&h.name), h.line)
+}
+
+/// One label per hole (its two points share it), each checked for length and emptiness
+/// and unique ignoring case; with the index of each upper-cased label's hole.
+fn hole_labels(holes: &[Hole]) -> Result<(Vec<String>, FastMap<String, usize>), KrlError> {
     let mut labels: Vec<String> = Vec::with_capacity(holes.len());
     let mut by_label: FastMap<String, usize> =
         FastMap::with_capacity_and_hasher(holes.len(), Default::default());
@@ -323,8 +358,16 @@ pub fn render_drilling(
         }
         labels.push(label);
     }
-    // A fixed name that reads like a hole's point collides with it.
-    for (ident, what) in &fixed {
+    Ok((labels, by_label))
+}
+
+/// A fixed name that reads like a hole's point collides with it.
+fn check_fixed_against_holes(
+    fixed: &[(String, &str)],
+    by_label: &FastMap<String, usize>,
+    holes: &[Hole],
+) -> Result<(), KrlError> {
+    for (ident, what) in fixed {
         for prefix in [APPROACH_PREFIX, TARGET_PREFIX] {
             let n = prefix.len();
             let hole = (ident.len() > n && ident[..n].eq_ignore_ascii_case(prefix))
@@ -339,14 +382,34 @@ pub fn render_drilling(
             }
         }
     }
+    Ok(())
+}
+
+/// How hole coordinates in {P} become the written ones: the rotation and translation
+/// applied (the identity in mode `base`, the product frame in mode `points`).
+struct Placement {
+    r_b: Matrix3<f64>,
+    t_b: Vector3<f64>,
+}
+
+/// Each hole's lines and its two points (approach `approach_mm` out along the axis, and
+/// the hole), with the tool frame rolled by `reference`.
+fn hole_frames<'a>(
+    holes: &[Hole],
+    labels: &'a [String],
+    placement: &Placement,
+    reference: &Vector3<f64>,
+    approach_mm: f64,
+) -> Result<(Vec<HoleRef<'a>>, Vec<FrameDecl<'a>>), KrlError> {
+    let Placement { r_b, t_b } = *placement;
     let mut refs = Vec::with_capacity(holes.len());
     let mut frames = Vec::with_capacity(2 * holes.len());
-    for (h, label) in holes.iter().zip(&labels) {
+    for (h, label) in holes.iter().zip(labels) {
         let what = || hole_what(h);
-        let r = r_b * rotation(h, &reference)?;
+        let r = r_b * rotation(h, reference)?;
         let abc = abc_from_rotation(&Rotation3::from_matrix_unchecked(r));
         let p = r_b * h.p + t_b;
-        let a = r_b * (h.p + h.axis.into_inner() * k.approach_mm) + t_b;
+        let a = r_b * (h.p + h.axis.into_inner() * approach_mm) + t_b;
         frames.push(FrameDecl {
             prefix: APPROACH_PREFIX,
             label,
@@ -362,8 +425,20 @@ pub fn render_drilling(
             line: h.line,
         });
     }
+    Ok((refs, frames))
+}
 
-    // Comments.
+/// The main program's comments, and the product frame in the current base as written.
+fn main_comments(
+    cell: &Cell,
+    n_holes: usize,
+    product_in_base: &Transform,
+    mode: Mode,
+    names: &Names,
+) -> Result<(Vec<String>, [Fixed3; 6]), KrlError> {
+    let k = &cell.krl;
+    let (tool_no, base_no) = (cell.controller.tool, cell.controller.base);
+    let (modular, n_modules, base_name) = (names.modular, names.n_modules, &names.base_name);
     let station = printable(&cell.name);
     let version = env!("CARGO_PKG_VERSION");
     let tool = Kuka::from_transform(&cell.tool.to_transform());
@@ -391,7 +466,7 @@ pub fn render_drilling(
         format!("reentry {version}: drilling program for station {station}"),
         format!(
             "{} holes{}, approach {} mm, tool TOOL_DATA[{tool_no}] (expected {tool_text})",
-            holes.len(),
+            n_holes,
             if modular {
                 format!(" in {n_modules} modules of up to {}", k.holes_per_module)
             } else {
@@ -418,43 +493,75 @@ pub fn render_drilling(
             ));
         }
     }
+    Ok((main_comments, pb))
+}
 
-    let mut files = Vec::with_capacity(2 * n_modules + 4);
-    let empty: [String; 0] = [];
-    let calls: &[String] = if modular { &module_names } else { &empty };
-    let (main_holes, main_frames): (&[HoleRef], &[FrameDecl]) = if modular {
-        (&[], &[])
-    } else {
-        (&refs, &frames)
-    };
-    files.push(render(
-        &format!("{program}.src"),
-        &ProgramSrc {
-            name: program,
-            comments: &main_comments,
-            main: Some(&main_part),
-            holes: main_holes,
-            calls,
-            pa: APPROACH_PREFIX,
-            pp: TARGET_PREFIX,
-            cycle_name: CYCLE,
-            cycle: &cycle,
-        },
-    )?);
-    files.push(render(
-        &format!("{program}.dat"),
-        &DataDat {
-            name: program,
-            comments: &main_comments[..1],
-            home: Some(&home),
-            frames: main_frames,
-        },
-    )?);
-    if modular {
+/// What the program's and modules' files are rendered from.
+struct Parts<'a> {
+    program: &'a str,
+    mode: Mode,
+    settings: &'a Settings,
+    names: &'a Names,
+    holes_per_module: usize,
+    refs: &'a [HoleRef<'a>],
+    frames: &'a [FrameDecl<'a>],
+    comments: &'a [String],
+}
+
+impl Parts<'_> {
+    /// The main program's `.src` and `.dat`: the holes, or the calls of the modules.
+    fn main_files(&self) -> Result<[KrlFile; 2], KrlError> {
+        let program = self.program;
+        let modular = self.names.modular;
+        let empty: [String; 0] = [];
+        let calls: &[String] = if modular {
+            &self.names.module_names
+        } else {
+            &empty
+        };
+        let (main_holes, main_frames): (&[HoleRef], &[FrameDecl]) = if modular {
+            (&[], &[])
+        } else {
+            (self.refs, self.frames)
+        };
+        let src = render(
+            &format!("{program}.src"),
+            &ProgramSrc {
+                name: program,
+                comments: self.comments,
+                main: Some(&self.settings.main),
+                holes: main_holes,
+                calls,
+                pa: APPROACH_PREFIX,
+                pp: TARGET_PREFIX,
+                cycle_name: CYCLE,
+                cycle: &self.settings.cycle,
+            },
+        )?;
+        let dat = render(
+            &format!("{program}.dat"),
+            &DataDat {
+                name: program,
+                comments: &self.comments[..1],
+                home: Some(&self.settings.home),
+                frames: main_frames,
+            },
+        )?;
+        Ok([src, dat])
+    }
+
+    /// Every module's `.src` and `.dat`, in module order.
+    fn module_files(&self) -> Result<Vec<KrlFile>, KrlError> {
+        let (program, mode) = (self.program, self.mode);
+        let holes_per_module = self.holes_per_module;
+        let n_holes = self.refs.len();
+        let n_modules = self.names.n_modules;
+        let (refs, frames, cycle) = (self.refs, self.frames, &self.settings.cycle);
+        let version = env!("CARGO_PKG_VERSION");
         // Modules are independent: rendered on rayon's pool, kept in module order.
         let module = |(i, name): (usize, &String)| -> Result<[KrlFile; 2], KrlError> {
-            let lo = i * k.holes_per_module;
-            let hi = (lo + k.holes_per_module).min(holes.len());
+            let lo = i * holes_per_module;
+            let hi = (lo + holes_per_module).min(n_holes);
             let comments = [format!(
                 "reentry {version}: module {} of {n_modules} of {program}, holes {} to {} ({} mode)",
                 i + 1,
@@ -473,7 +580,7 @@ pub fn render_drilling(
                     pa: APPROACH_PREFIX,
                     pp: TARGET_PREFIX,
                     cycle_name: CYCLE,
-                    cycle: &cycle,
+                    cycle,
                 },
             )?;
             let dat = render(
@@ -487,41 +594,124 @@ pub fn render_drilling(
             )?;
             Ok([src, dat])
         };
-        let rendered: Vec<[KrlFile; 2]> = module_names
+        let rendered: Vec<[KrlFile; 2]> = self
+            .names
+            .module_names
             .par_iter()
             .enumerate()
             .map(module)
             .collect::<Result<_, _>>()?;
-        files.extend(rendered.into_iter().flatten());
+        Ok(rendered.into_iter().flatten().collect())
+    }
+}
+
+/// The set-base program's `.src` and `.dat` (mode `base`): `BASE_DATA[base_no]` = `pb`.
+fn set_base_files(
+    program: &str,
+    base_name: &str,
+    station: &str,
+    base_no: u8,
+    pb: [Fixed3; 6],
+) -> Result<[KrlFile; 2], KrlError> {
+    let version = env!("CARGO_PKG_VERSION");
+    let comments = [
+        format!("reentry {version}: product frame of station {station} in the current robot base"),
+        format!("sets BASE_DATA[{base_no}] for {program}; run it after every re-entry"),
+    ];
+    let src = render(
+        &format!("{base_name}.src"),
+        &SetBaseSrc {
+            name: base_name,
+            comments: &comments,
+            base: u32::from(base_no),
+            point: BASE_POINT,
+        },
+    )?;
+    let dat = render(
+        &format!("{base_name}.dat"),
+        &DataDat {
+            name: base_name,
+            comments: &comments[..1],
+            home: None,
+            frames: &[FrameDecl {
+                prefix: "",
+                label: BASE_POINT,
+                v: pb,
+            }],
+        },
+    )?;
+    Ok([src, dat])
+}
+
+/// Render the drilling program for `holes` (in {P}).
+///
+/// `product_in_base` is the product frame in the current robot base: ΔT·B_T_P after a
+/// re-entry (`reentry.json` `product_in_base`), or B_T_P (`station.json`) without one. In
+/// mode `base` it becomes `BASE_DATA[controller.base]` (the set-base program) and the
+/// holes stay in {P}; in mode `points` it is baked into every coordinate.
+///
+/// The rules are enforced while rendering (identifiers, numbers, ASCII, CRLF); the
+/// formatting lint [`super::lint::check_files`] and the KRL loader ([`crate::Program`],
+/// strict) verify the result (the tests run both on every rendered program; `reentry krl`
+/// runs both before writing).
+pub fn render_drilling(
+    cell: &Cell,
+    holes: &[Hole],
+    product_in_base: &Transform,
+    mode: Mode,
+) -> Result<Vec<KrlFile>, KrlError> {
+    let k = &cell.krl;
+    let program = k.program.as_str();
+    let settings = Settings::check(cell, holes, mode)?;
+
+    // Identifiers: fixed names first, then two per hole.
+    let names = Names::new(program, holes.len(), k.holes_per_module, mode)?;
+
+    // Per hole: names, tool frame, the two points.
+    let placement = match mode {
+        Mode::Base => Placement {
+            r_b: Matrix3::identity(),
+            t_b: Vector3::zeros(),
+        },
+        Mode::Points => Placement {
+            r_b: *product_in_base.rotation.to_rotation_matrix().matrix(),
+            t_b: product_in_base.translation.vector,
+        },
+    };
+    let (labels, by_label) = hole_labels(holes)?;
+    check_fixed_against_holes(&names.fixed, &by_label, holes)?;
+    let (refs, frames) = hole_frames(
+        holes,
+        &labels,
+        &placement,
+        &settings.reference,
+        k.approach_mm,
+    )?;
+
+    let (comments, pb) = main_comments(cell, holes.len(), product_in_base, mode, &names)?;
+    let parts = Parts {
+        program,
+        mode,
+        settings: &settings,
+        names: &names,
+        holes_per_module: k.holes_per_module,
+        refs: &refs,
+        frames: &frames,
+        comments: &comments,
+    };
+    let mut files = Vec::with_capacity(2 * names.n_modules + 4);
+    files.extend(parts.main_files()?);
+    if names.modular {
+        files.extend(parts.module_files()?);
     }
     if mode == Mode::Base {
-        let comments = [
-            format!(
-                "reentry {version}: product frame of station {station} in the current robot base"
-            ),
-            format!("sets BASE_DATA[{base_no}] for {program}; run it after every re-entry"),
-        ];
-        files.push(render(
-            &format!("{base_name}.src"),
-            &SetBaseSrc {
-                name: &base_name,
-                comments: &comments,
-                base: u32::from(base_no),
-                point: BASE_POINT,
-            },
-        )?);
-        files.push(render(
-            &format!("{base_name}.dat"),
-            &DataDat {
-                name: &base_name,
-                comments: &comments[..1],
-                home: None,
-                frames: &[FrameDecl {
-                    prefix: "",
-                    label: BASE_POINT,
-                    v: pb,
-                }],
-            },
+        let station = printable(&cell.name);
+        files.extend(set_base_files(
+            program,
+            &names.base_name,
+            &station,
+            cell.controller.base,
+            pb,
         )?);
     }
     Ok(files)
