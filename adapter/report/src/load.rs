@@ -84,36 +84,9 @@ fn load_validation(path: &Path) -> Result<Validation, ReportError> {
 /// Build the report's input from the files.
 pub fn from_files(src: &Sources) -> Result<ReportInput, ReportError> {
     let station = StationFile::load(&src.station)?;
-    let cell_file = cell_path(src, &station)?;
-    let cell = Cell::load(&cell_file)?;
-    if cell.name != station.cell {
-        return Err(mismatch(
-            &src.station,
-            format!(
-                "field `cell`: station `{}`, but the cell file {} is `{}`",
-                station.cell,
-                cell_file.display(),
-                cell.name
-            ),
-        ));
-    }
+    let (cell_file, cell) = load_cell(src, &station)?;
     let cell_sha256 = sha_of(&cell_file)?;
-    let reentry = match &src.correction {
-        Some(p) => {
-            let r = ReentryFile::load(p)?;
-            if r.cell != station.cell {
-                return Err(mismatch(
-                    p,
-                    format!(
-                        "field `cell`: computed for cell `{}`, not `{}`",
-                        r.cell, station.cell
-                    ),
-                ));
-            }
-            Some((p.clone(), r))
-        }
-        None => None,
-    };
+    let reentry = load_reentry(src, &station)?;
     let uncompensated = src
         .uncompensated
         .as_deref()
@@ -121,7 +94,6 @@ pub fn from_files(src: &Sources) -> Result<ReportInput, ReportError> {
         .transpose()?;
     let work = read_holes(&cell.resolve(&cell.compensation.work_holes))?;
     let refs = read_holes(&cell.resolve(&cell.compensation.reference_holes))?;
-    let mut notes = Vec::new();
     let (re, predicted) = match &reentry {
         Some((p, r)) => {
             let (re, pred) = reentry_part(&cell, &station, &src.station, p, r, &refs, &work)?;
@@ -129,28 +101,8 @@ pub fn from_files(src: &Sources) -> Result<ReportInput, ReportError> {
         }
         None => (None, None),
     };
-    if let (Some(re), Some(pred)) = (&re, &predicted) {
-        let max = pred.iter().copied().fold(0.0_f64, f64::max);
-        if (max - re.predicted_max_95_mm).abs() > 1e-6 * re.predicted_max_95_mm.max(1.0) {
-            notes.push(format!(
-                "the predicted errors recomputed at the cell's work holes (largest {max:.4} mm) \
-                 differ from reentry.json's {:.4} mm: the hole files changed since the compensation?",
-                re.predicted_max_95_mm
-            ));
-        }
-    }
-    if reentry.is_some() && predicted.is_none() {
-        notes.push("the per-hole prediction could not be rebuilt from station.json's rehearsal: the map shows no colours".into());
-    }
-    let mut files = vec![];
-    record_files(&mut files, "station", &src.station, &station.provenance)?;
-    if let Some((p, r)) = &reentry {
-        record_files(&mut files, "correction", p, &r.provenance)?;
-    }
-    if let Some(p) = &src.uncompensated {
-        files.push(read_now("uncompensated validation", p)?);
-    }
-    files.push(read_now("cell", &cell_file)?);
+    let mut notes = prediction_notes(reentry.is_some(), re.as_ref(), predicted.as_deref());
+    let files = file_records(src, &station, reentry.as_ref(), &cell_file)?;
     if let Some(f) = files
         .iter()
         .find(|f| f.role == "cell" && f.recorded_in != "read now" && f.sha256 != cell_sha256)
@@ -161,28 +113,7 @@ pub fn from_files(src: &Sources) -> Result<ReportInput, ReportError> {
             f.recorded_in
         ));
     }
-    let panel = Panel {
-        work: work
-            .iter()
-            .enumerate()
-            .map(|(i, h)| map_hole(h, predicted.as_ref().and_then(|p| p.get(i).copied())))
-            .collect(),
-        reference: refs.iter().map(|h| map_hole(h, None)).collect(),
-        validation: station
-            .rehearsal
-            .as_ref()
-            .map(|r| {
-                r.validation
-                    .iter()
-                    .map(|v| MapHole {
-                        name: v.name.clone(),
-                        p: v.p,
-                        predicted_95_mm: None,
-                    })
-                    .collect()
-            })
-            .unwrap_or_default(),
-    };
+    let panel = panel_of(&station, &work, &refs, predicted.as_deref());
     Ok(ReportInput {
         station: station.cell.clone(),
         generated_utc: src.generated_utc.clone(),
@@ -199,6 +130,123 @@ pub fn from_files(src: &Sources) -> Result<ReportInput, ReportError> {
         notes,
         trend: src.trend.clone(),
     })
+}
+
+/// The cell file and the cell, refused when it is not the station's.
+fn load_cell(src: &Sources, station: &StationFile) -> Result<(PathBuf, Cell), ReportError> {
+    let cell_file = cell_path(src, station)?;
+    let cell = Cell::load(&cell_file)?;
+    if cell.name != station.cell {
+        return Err(mismatch(
+            &src.station,
+            format!(
+                "field `cell`: station `{}`, but the cell file {} is `{}`",
+                station.cell,
+                cell_file.display(),
+                cell.name
+            ),
+        ));
+    }
+    Ok((cell_file, cell))
+}
+
+/// reentry.json with its path, when given; refused when it is for another cell.
+fn load_reentry(
+    src: &Sources,
+    station: &StationFile,
+) -> Result<Option<(PathBuf, ReentryFile)>, ReportError> {
+    match &src.correction {
+        Some(p) => {
+            let r = ReentryFile::load(p)?;
+            if r.cell != station.cell {
+                return Err(mismatch(
+                    p,
+                    format!(
+                        "field `cell`: computed for cell `{}`, not `{}`",
+                        r.cell, station.cell
+                    ),
+                ));
+            }
+            Ok(Some((p.clone(), r)))
+        }
+        None => Ok(None),
+    }
+}
+
+/// The notes on the per-hole prediction: recomputed unlike reentry.json's, or not
+/// rebuilt at all although there is a reentry.json.
+fn prediction_notes(
+    has_reentry: bool,
+    re: Option<&Reentry>,
+    predicted: Option<&[f64]>,
+) -> Vec<String> {
+    let mut notes = Vec::new();
+    if let (Some(re), Some(pred)) = (re, predicted) {
+        let max = pred.iter().copied().fold(0.0_f64, f64::max);
+        if (max - re.predicted_max_95_mm).abs() > 1e-6 * re.predicted_max_95_mm.max(1.0) {
+            notes.push(format!(
+                "the predicted errors recomputed at the cell's work holes (largest {max:.4} mm) \
+                 differ from reentry.json's {:.4} mm: the hole files changed since the compensation?",
+                re.predicted_max_95_mm
+            ));
+        }
+    }
+    if has_reentry && predicted.is_none() {
+        notes.push("the per-hole prediction could not be rebuilt from station.json's rehearsal: the map shows no colours".into());
+    }
+    notes
+}
+
+/// The files of the report: station.json and its inputs, reentry.json and its inputs,
+/// the uncompensated validation, the cell file read now.
+fn file_records(
+    src: &Sources,
+    station: &StationFile,
+    reentry: Option<&(PathBuf, ReentryFile)>,
+    cell_file: &Path,
+) -> Result<Vec<FileRecord>, ReportError> {
+    let mut files = vec![];
+    record_files(&mut files, "station", &src.station, &station.provenance)?;
+    if let Some((p, r)) = reentry {
+        record_files(&mut files, "correction", p, &r.provenance)?;
+    }
+    if let Some(p) = &src.uncompensated {
+        files.push(read_now("uncompensated validation", p)?);
+    }
+    files.push(read_now("cell", cell_file)?);
+    Ok(files)
+}
+
+/// The panel map's holes: work holes with their prediction, reference holes, and the
+/// holes of the rehearsal's validation poses.
+fn panel_of(
+    station: &StationFile,
+    work: &[Hole],
+    refs: &[Hole],
+    predicted: Option<&[f64]>,
+) -> Panel {
+    Panel {
+        work: work
+            .iter()
+            .enumerate()
+            .map(|(i, h)| map_hole(h, predicted.and_then(|p| p.get(i).copied())))
+            .collect(),
+        reference: refs.iter().map(|h| map_hole(h, None)).collect(),
+        validation: station
+            .rehearsal
+            .as_ref()
+            .map(|r| {
+                r.validation
+                    .iter()
+                    .map(|v| MapHole {
+                        name: v.name.clone(),
+                        p: v.p,
+                        predicted_95_mm: None,
+                    })
+                    .collect()
+            })
+            .unwrap_or_default(),
+    }
 }
 
 fn map_hole(h: &Hole, predicted: Option<f64>) -> MapHole {

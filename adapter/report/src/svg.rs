@@ -504,35 +504,98 @@ pub(crate) fn panel_map(panel: &Panel, desc: &str) -> String {
         "Map of the panel: predicted 95 % error per work hole",
         desc,
     );
-    let v3 = |m: &MapHole| Vector3::from(m.p);
-    let work: Vec<Vector3<f64>> = panel.work.iter().map(v3).collect();
-    let basis: Vec<Vector3<f64>> = if work.len() >= 3 {
-        work.clone()
-    } else {
-        panel
-            .work
-            .iter()
-            .chain(&panel.reference)
-            .chain(&panel.validation)
-            .map(v3)
-            .collect()
-    };
-    if basis.len() < 3 {
+    let Some(frame) = MapFrame::of(panel) else {
         let _ = writeln!(
             s,
             r#"<text x="20" y="40">too few holes to draw a map</text></svg>"#
         );
         return s;
+    };
+    let (area, us) = map_area(panel, &frame);
+    area.axes(
+        &mut s,
+        us,
+        us,
+        "panel, first principal direction (mm)",
+        "second principal direction (mm)",
+    );
+    let map = MapView { frame, area };
+    let (lo, hi) = predicted_range(panel);
+    map_work_holes(&mut s, panel, &map, lo, hi);
+    for m in &panel.validation {
+        let (x, y) = map.at(m);
+        marker(&mut s, Marker::Cross, x, y, "none", "#000");
     }
-    let (c, u, v) = principal_axes(&basis);
-    let proj = |x: Vector3<f64>| ((x - c).dot(&u), (x - c).dot(&v));
-    let all: Vec<(f64, f64)> = panel
+    map_reference_holes(&mut s, panel, &map);
+    map_colour_bar(&mut s, &map.area, lo, hi);
+    map_legend(&mut s, &map.area);
+    s.push_str("</svg>\n");
+    s
+}
+
+/// The panel's plane: the centroid and the two principal directions of its holes.
+struct MapFrame {
+    c: Vector3<f64>,
+    u: Vector3<f64>,
+    v: Vector3<f64>,
+}
+
+impl MapFrame {
+    /// The frame of the work holes, or of all holes with fewer than three work holes;
+    /// `None` with fewer than three holes in all.
+    fn of(panel: &Panel) -> Option<MapFrame> {
+        let work: Vec<Vector3<f64>> = panel.work.iter().map(hole_point).collect();
+        let basis: Vec<Vector3<f64>> = if work.len() >= 3 {
+            work
+        } else {
+            all_holes(panel).map(hole_point).collect()
+        };
+        if basis.len() < 3 {
+            return None;
+        }
+        let (c, u, v) = principal_axes(&basis);
+        Some(MapFrame { c, u, v })
+    }
+
+    /// A hole in the panel's two principal directions (mm).
+    fn proj(&self, m: &MapHole) -> (f64, f64) {
+        let x = hole_point(m);
+        ((x - self.c).dot(&self.u), (x - self.c).dot(&self.v))
+    }
+}
+
+/// The map's frame and its drawing area.
+struct MapView {
+    frame: MapFrame,
+    area: Area,
+}
+
+impl MapView {
+    /// Where a hole lands on the drawing.
+    fn at(&self, m: &MapHole) -> (f64, f64) {
+        let (pu, pv) = self.frame.proj(m);
+        (self.area.sx(pu), self.area.sy(pv))
+    }
+}
+
+/// A hole's nominal position as a vector.
+fn hole_point(m: &MapHole) -> Vector3<f64> {
+    Vector3::from(m.p)
+}
+
+/// Work, reference and validation holes, in that order.
+fn all_holes(panel: &Panel) -> impl Iterator<Item = &MapHole> {
+    panel
         .work
         .iter()
         .chain(&panel.reference)
         .chain(&panel.validation)
-        .map(|m| proj(v3(m)))
-        .collect();
+}
+
+/// The map's drawing area, at equal scale on both axes and aligned to the tick step,
+/// with that step.
+fn map_area(panel: &Panel, frame: &MapFrame) -> (Area, f64) {
+    let all: Vec<(f64, f64)> = all_holes(panel).map(|m| frame.proj(m)).collect();
     let (umin, umax) = all
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
@@ -566,13 +629,12 @@ pub(crate) fn panel_map(panel: &Panel, desc: &str) -> String {
         y1: (a.y0 / us).floor() * us + ph / scale,
         ..a
     };
-    a.axes(
-        &mut s,
-        us,
-        us,
-        "panel, first principal direction (mm)",
-        "second principal direction (mm)",
-    );
+    (a, us)
+}
+
+/// The smallest and largest finite predicted 95 % error of the work holes (infinite
+/// without one).
+fn predicted_range(panel: &Panel) -> (f64, f64) {
     let vals: Vec<f64> = panel
         .work
         .iter()
@@ -581,9 +643,14 @@ pub(crate) fn panel_map(panel: &Panel, desc: &str) -> String {
         .collect();
     let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = vals.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (lo, hi)
+}
+
+/// The work holes as circles filled by their predicted 95 % error, grey without one.
+fn map_work_holes(s: &mut String, panel: &Panel, map: &MapView, lo: f64, hi: f64) {
     let t = |x: f64| if hi > lo { (x - lo) / (hi - lo) } else { 0.5 };
     for m in &panel.work {
-        let (pu, pv) = proj(v3(m));
+        let (cx, cy) = map.at(m);
         let (fill, tip) = match m.predicted_95_mm {
             Some(x) if x.is_finite() => (
                 viridis(1.0 - t(x)),
@@ -593,19 +660,16 @@ pub(crate) fn panel_map(panel: &Panel, desc: &str) -> String {
         };
         let _ = writeln!(
             s,
-            r##"<circle cx="{:.1}" cy="{:.1}" r="4" fill="{fill}" stroke="#333" stroke-width="0.5"><title>{}</title></circle>"##,
-            a.sx(pu),
-            a.sy(pv),
+            r##"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}" stroke="#333" stroke-width="0.5"><title>{}</title></circle>"##,
             esc(&tip)
         );
     }
-    for m in &panel.validation {
-        let (pu, pv) = proj(v3(m));
-        marker(&mut s, Marker::Cross, a.sx(pu), a.sy(pv), "none", "#000");
-    }
+}
+
+/// The reference holes as labelled open triangles.
+fn map_reference_holes(s: &mut String, panel: &Panel, map: &MapView) {
     for m in &panel.reference {
-        let (pu, pv) = proj(v3(m));
-        let (x, y) = (a.sx(pu), a.sy(pv));
+        let (x, y) = map.at(m);
         let _ = writeln!(
             s,
             r##"<path d="M{x:.1} {:.1}L{:.1} {:.1}L{:.1} {:.1}Z" fill="none" stroke="#000" stroke-width="1.8"/><text x="{:.1}" y="{:.1}" font-size="10">{}</text>"##,
@@ -619,32 +683,39 @@ pub(crate) fn panel_map(panel: &Panel, desc: &str) -> String {
             esc(&m.name)
         );
     }
-    // Colour bar.
+}
+
+/// The colour bar from `lo` to `hi` mm right of the map (none without a prediction).
+fn map_colour_bar(s: &mut String, a: &Area, lo: f64, hi: f64) {
     let (bx, top, bottom) = (a.x + a.w + 40.0, a.y + 10.0, a.y + a.h - 10.0);
-    if hi.is_finite() {
-        for i in 0..32 {
-            let f0 = i as f64 / 32.0;
-            let y = bottom - (bottom - top) * (f0 + 1.0 / 32.0);
-            let _ = writeln!(
-                s,
-                r#"<rect x="{bx:.1}" y="{y:.1}" width="16" height="{:.2}" fill="{}"/>"#,
-                (bottom - top) / 32.0 + 0.4,
-                viridis(1.0 - (f0 + 1.0 / 64.0))
-            );
-        }
+    if !hi.is_finite() {
+        return;
+    }
+    for i in 0..32 {
+        let f0 = i as f64 / 32.0;
+        let y = bottom - (bottom - top) * (f0 + 1.0 / 32.0);
         let _ = writeln!(
             s,
-            r##"<rect x="{bx:.1}" y="{top:.1}" width="16" height="{:.1}" fill="none" stroke="#000" stroke-width="0.5"/><text x="{:.1}" y="{:.1}">{hi:.3}</text><text x="{:.1}" y="{:.1}">{lo:.3}</text><text transform="translate({:.1} {:.1}) rotate(-90)" text-anchor="middle">predicted 95 % error (mm)</text>"##,
-            bottom - top,
-            bx + 20.0,
-            top + 4.0,
-            bx + 20.0,
-            bottom + 4.0,
-            bx + 66.0,
-            (top + bottom) / 2.0
+            r#"<rect x="{bx:.1}" y="{y:.1}" width="16" height="{:.2}" fill="{}"/>"#,
+            (bottom - top) / 32.0 + 0.4,
+            viridis(1.0 - (f0 + 1.0 / 64.0))
         );
     }
-    // Legend.
+    let _ = writeln!(
+        s,
+        r##"<rect x="{bx:.1}" y="{top:.1}" width="16" height="{:.1}" fill="none" stroke="#000" stroke-width="0.5"/><text x="{:.1}" y="{:.1}">{hi:.3}</text><text x="{:.1}" y="{:.1}">{lo:.3}</text><text transform="translate({:.1} {:.1}) rotate(-90)" text-anchor="middle">predicted 95 % error (mm)</text>"##,
+        bottom - top,
+        bx + 20.0,
+        top + 4.0,
+        bx + 20.0,
+        bottom + 4.0,
+        bx + 66.0,
+        (top + bottom) / 2.0
+    );
+}
+
+/// The map's legend below the drawing: work hole, reference hole, validation pose.
+fn map_legend(s: &mut String, a: &Area) {
     let ly = a.y + a.h + 56.0;
     let _ = writeln!(
         s,
@@ -660,14 +731,12 @@ pub(crate) fn panel_map(panel: &Panel, desc: &str) -> String {
         ly + 5.0,
         ly + 4.0
     );
-    marker(&mut s, Marker::Cross, 460.0, ly, "none", "#000");
+    marker(s, Marker::Cross, 460.0, ly, "none", "#000");
     let _ = writeln!(
         s,
         r#"<text x="470" y="{:.1}">validation pose</text>"#,
         ly + 4.0
     );
-    s.push_str("</svg>\n");
-    s
 }
 
 /// The trend: predicted 95 % error and measured max per earlier run, against their
