@@ -678,6 +678,12 @@ impl Coverage {
     }
 }
 
+/// The error map's width and height, margin and colour-bar width (px).
+const MAP_W: f64 = 800.0;
+const MAP_H: f64 = 520.0;
+const MAP_M: f64 = 50.0;
+const MAP_BAR: f64 = 90.0;
+
 /// An SVG map of a value per work hole (e.g. the predicted 95 % error): the holes drawn
 /// in their two principal directions, coloured from blue (smallest) to red (largest),
 /// with `marked` holes (e.g. the chosen reference holes, as positions) as black rings and
@@ -688,10 +694,6 @@ pub fn error_map_svg(
     values: &[f64],
     marked: &[(String, Vector3<f64>)],
 ) -> String {
-    const W: f64 = 800.0;
-    const H: f64 = 520.0;
-    const M: f64 = 50.0;
-    const BAR: f64 = 90.0;
     let (c, u, v) = principal_axes(work);
     let proj = |x: &Vector3<f64>| Vector2::new((x - c).dot(&u), (x - c).dot(&v));
     let pts: Vec<Vector2<f64>> = work.iter().map(proj).collect();
@@ -709,11 +711,12 @@ pub fn error_map_svg(
         .collect::<Vec<_>>();
     let (umin, umax) = min_max(all.iter().map(|p| p.x));
     let (vmin, vmax) = min_max(all.iter().map(|p| p.y));
-    let span = ((umax - umin) / (W - 2.0 * M - BAR)).max((vmax - vmin) / (H - 2.0 * M - 20.0));
+    let span = ((umax - umin) / (MAP_W - 2.0 * MAP_M - MAP_BAR))
+        .max((vmax - vmin) / (MAP_H - 2.0 * MAP_M - 20.0));
     let scale = if span > 0.0 { 1.0 / span } else { 1.0 };
-    let sx = |p: &Vector2<f64>| M + (p.x - umin) * scale;
+    let sx = |p: &Vector2<f64>| MAP_M + (p.x - umin) * scale;
     // SVG y grows downwards.
-    let sy = |p: &Vector2<f64>| H - M - (p.y - vmin) * scale;
+    let sy = |p: &Vector2<f64>| MAP_H - MAP_M - (p.y - vmin) * scale;
     let finite = values.iter().copied().filter(|v| v.is_finite());
     let (lo, hi) = min_max(finite);
     let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
@@ -728,13 +731,16 @@ pub fn error_map_svg(
     let mut s = String::new();
     let _ = writeln!(
         s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="12">"#
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{MAP_W}" height="{MAP_H}" viewBox="0 0 {MAP_W} {MAP_H}" font-family="sans-serif" font-size="12">"#
     );
-    let _ = writeln!(s, r#"<rect width="{W}" height="{H}" fill="white"/>"#);
+    let _ = writeln!(
+        s,
+        r#"<rect width="{MAP_W}" height="{MAP_H}" fill="white"/>"#
+    );
     let _ = writeln!(
         s,
         r#"<text x="{:.1}" y="24" text-anchor="middle" font-size="15">{}</text>"#,
-        W / 2.0,
+        MAP_W / 2.0,
         esc(title)
     );
     for (p, val) in pts.iter().zip(values) {
@@ -758,9 +764,15 @@ pub fn error_map_svg(
             esc(name)
         );
     }
-    // Colour bar.
-    let bx = W - BAR + 20.0;
-    let (top, bottom) = (M + 10.0, H - M);
+    heat_bar(&mut s, lo, hi);
+    s.push_str("</svg>\n");
+    s
+}
+
+/// The colour bar right of the error map, from `lo` (bottom) to `hi` mm (top).
+fn heat_bar(s: &mut String, lo: f64, hi: f64) {
+    let bx = MAP_W - MAP_BAR + 20.0;
+    let (top, bottom) = (MAP_M + 10.0, MAP_H - MAP_M);
     let steps = 40;
     for i in 0..steps {
         let t0 = i as f64 / steps as f64;
@@ -780,8 +792,6 @@ pub fn error_map_svg(
         bx - 10.0,
         bottom + 16.0
     );
-    s.push_str("</svg>\n");
-    s
 }
 
 /// Blue → cyan → yellow → red.

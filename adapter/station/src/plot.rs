@@ -57,6 +57,29 @@ pub const PALETTE: [&str; 4] = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e"];
 impl Plot {
     /// The plot as a standalone SVG document.
     pub fn to_svg(&self) -> String {
+        let sc = self.scale();
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="12">"#
+        );
+        let _ = writeln!(s, r#"<rect width="{W}" height="{H}" fill="white"/>"#);
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.1}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
+            W / 2.0,
+            esc(&self.title)
+        );
+        sc.ticks(&mut s);
+        self.frame(&mut s, &sc);
+        self.data(&mut s, &sc);
+        self.legend(&mut s, &sc);
+        s.push_str("</svg>\n");
+        s
+    }
+
+    /// The scale: poses across, 0 to the first round tick above every value and line up.
+    fn scale(&self) -> Scale {
         let n = self
             .series
             .iter()
@@ -72,57 +95,18 @@ impl Plot {
             .fold(0.0_f64, |a, &b| a.max(b));
         let step = nice_step(if ymax_data > 0.0 { ymax_data } else { 1.0 } / 5.0);
         let ymax = (ymax_data / step).ceil().max(1.0) * step;
-        let pw = W - LEFT - RIGHT;
-        let ph = H - TOP - BOTTOM;
-        let xs = |i: usize| {
-            if n <= 1 {
-                LEFT + pw / 2.0
-            } else {
-                LEFT + pw * i as f64 / (n - 1) as f64
-            }
-        };
-        let ys = |v: f64| TOP + ph * (1.0 - (v / ymax).clamp(0.0, 1.0));
-        let mut s = String::new();
-        let _ = writeln!(
-            s,
-            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="sans-serif" font-size="12">"#
-        );
-        let _ = writeln!(s, r#"<rect width="{W}" height="{H}" fill="white"/>"#);
-        let _ = writeln!(
-            s,
-            r#"<text x="{:.1}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
-            W / 2.0,
-            esc(&self.title)
-        );
-        // Grid and y ticks.
-        let ticks = (ymax / step).round() as usize;
-        for k in 0..=ticks {
-            let v = step * k as f64;
-            let y = ys(v);
-            let _ = writeln!(
-                s,
-                r##"<line x1="{LEFT}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#ddd"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
-                LEFT + pw,
-                LEFT - 6.0,
-                y + 4.0,
-                fmt_tick(v, step)
-            );
+        Scale {
+            n,
+            ymax,
+            step,
+            pw: W - LEFT - RIGHT,
+            ph: H - TOP - BOTTOM,
         }
-        // X ticks: about ten labelled poses.
-        if n > 0 {
-            let every = n.div_ceil(10).max(1);
-            for i in (0..n).filter(|i| i % every == 0 || *i == n - 1) {
-                let x = xs(i);
-                let _ = writeln!(
-                    s,
-                    r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="#000"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
-                    TOP + ph,
-                    TOP + ph + 5.0,
-                    TOP + ph + 18.0,
-                    i + 1
-                );
-            }
-        }
+    }
+
+    /// The plot's frame and its two axis labels.
+    fn frame(&self, s: &mut String, sc: &Scale) {
+        let (pw, ph) = (sc.pw, sc.ph);
         let _ = writeln!(
             s,
             r##"<rect x="{LEFT}" y="{TOP}" width="{pw:.1}" height="{ph:.1}" fill="none" stroke="#000"/>"##
@@ -141,12 +125,17 @@ impl Plot {
             TOP + ph / 2.0,
             esc(&self.y_label)
         );
+    }
+
+    /// The dashed reference lines, then each series as a polyline with a marker per
+    /// finite value.
+    fn data(&self, s: &mut String, sc: &Scale) {
         for l in &self.lines {
-            let y = ys(l.value);
+            let y = sc.ys(l.value);
             let _ = writeln!(
                 s,
                 r#"<line x1="{LEFT}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{}" stroke-dasharray="6 4"/>"#,
-                LEFT + pw,
+                LEFT + sc.pw,
                 esc(&l.colour)
             );
         }
@@ -156,7 +145,7 @@ impl Plot {
                 .iter()
                 .enumerate()
                 .filter(|(_, v)| v.is_finite())
-                .map(|(i, v)| (xs(i), ys(*v)))
+                .map(|(i, v)| (sc.xs(i), sc.ys(*v)))
                 .collect();
             let c = esc(&ser.colour);
             let line: Vec<String> = pts.iter().map(|(x, y)| format!("{x:.1},{y:.1}")).collect();
@@ -169,7 +158,11 @@ impl Plot {
                 let _ = writeln!(s, r#"<circle cx="{x:.1}" cy="{y:.1}" r="2.5" fill="{c}"/>"#);
             }
         }
-        // Legend below the x label, two entries per row.
+    }
+
+    /// The legend below the x label, two entries per row: series, then reference lines.
+    fn legend(&self, s: &mut String, sc: &Scale) {
+        let (pw, ph) = (sc.pw, sc.ph);
         let entries = self
             .series
             .iter()
@@ -193,8 +186,64 @@ impl Plot {
                 esc(label)
             );
         }
-        s.push_str("</svg>\n");
-        s
+    }
+}
+
+/// Where poses and values land: `n` poses across, 0..`ymax` mm up in ticks of `step`,
+/// on a plotting area `pw` × `ph` wide.
+struct Scale {
+    n: usize,
+    ymax: f64,
+    step: f64,
+    pw: f64,
+    ph: f64,
+}
+
+impl Scale {
+    /// The x of pose `i` (0-based); a single pose sits in the middle.
+    fn xs(&self, i: usize) -> f64 {
+        if self.n <= 1 {
+            LEFT + self.pw / 2.0
+        } else {
+            LEFT + self.pw * i as f64 / (self.n - 1) as f64
+        }
+    }
+
+    /// The y of value `v`, clamped to the plot.
+    fn ys(&self, v: f64) -> f64 {
+        TOP + self.ph * (1.0 - (v / self.ymax).clamp(0.0, 1.0))
+    }
+
+    /// The grid with the y ticks, then about ten labelled poses on the x axis.
+    fn ticks(&self, s: &mut String) {
+        let (n, pw, ph, step) = (self.n, self.pw, self.ph, self.step);
+        let ticks = (self.ymax / step).round() as usize;
+        for k in 0..=ticks {
+            let v = step * k as f64;
+            let y = self.ys(v);
+            let _ = writeln!(
+                s,
+                r##"<line x1="{LEFT}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#ddd"/><text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"##,
+                LEFT + pw,
+                LEFT - 6.0,
+                y + 4.0,
+                fmt_tick(v, step)
+            );
+        }
+        if n > 0 {
+            let every = n.div_ceil(10).max(1);
+            for i in (0..n).filter(|i| i % every == 0 || *i == n - 1) {
+                let x = self.xs(i);
+                let _ = writeln!(
+                    s,
+                    r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="#000"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"##,
+                    TOP + ph,
+                    TOP + ph + 5.0,
+                    TOP + ph + 18.0,
+                    i + 1
+                );
+            }
+        }
     }
 }
 
