@@ -155,7 +155,7 @@ pub async fn compensate(
         cell, arm, &b_t_p, holes, STAGE_SCAN, link, scanner, None, journal, progress,
     )
     .await?;
-    let FitPoints { p, q0, q } = fit_points(&input, &scans)?;
+    let points = fit_points(&input, &scans)?;
 
     let opts = FitOptions {
         robust: cell.compensation.robust,
@@ -165,85 +165,34 @@ pub async fn compensate(
         "re-entry correction (reference holes, method {})",
         input.method
     );
-    let fit = rigid_fit(&p, &q, None, &opts).map_err(WorkflowError::fit(&what))?;
+    let fit = rigid_fit(&points.p, &points.q, None, &opts).map_err(WorkflowError::fit(&what))?;
     let dt = fit.transform;
     let plausible = check_plausible(&dt, &cell.compensation);
     let mut forced = plausible.is_err();
     if !input.force {
         plausible?;
     }
-    // What the validation does not see: the cell's declared budgets, and the product
-    // best-fit's error for the methods that do not absorb it (the fit against CAD through
-    // B_T_P does).
-    let product = matches!(
-        input.method,
-        CompensationMethod::Tracked | CompensationMethod::Differential
-    )
-    .then_some(input.product_fit);
-    let model = match (input.rehearsal, &q0) {
-        (Some(r), Some(q0)) => rehearsal_model(r, &p, q0, &q, &fit, &b_t_p),
-        _ => None,
-    }
-    .map(|m| m.with_unseen(UnseenBudget::of_cell(cell, product)));
+    let model = model_of(&input, &points, &fit);
     if let Some(m) = &model
         && !m.consistent(cell.scanner.sigma_mm)
     {
         forced = true;
         if !input.force {
-            let (hole, change_mm) = match m.most_changed {
-                Some(i) => (holes[i].name.clone(), m.most_changed_mm),
-                None => ("(none left)".to_string(), f64::NAN),
-            };
-            return Err(WorkflowError::ChangedSinceRehearsal {
-                hole,
-                change_mm,
-                sigma_new_mm: m.sigma_new_mm,
-                limit_mm: MAX_CHANGE_FACTOR * cell.scanner.sigma_mm,
-            });
+            return Err(changed_since_rehearsal(m, holes, cell));
         }
     }
-    // Over the work holes (the study predicts at its validation poses, a sample of them):
-    // with the rehearsal each hole's figure is √(Q² + r95(TRE_n + C_u)²), the largest at the hole
-    // farthest from the reference holes' centroid. It holds for holes drilled in the arm
-    // configuration of the validation poses (see `RehearsalModel`).
-    let fit_only = input
-        .work_holes
-        .iter()
-        .map(|h| fit.predicted_error_95(&(b_t_p * Point3::from(h.p)).coords))
-        .fold(0.0_f64, f64::max);
-    let predicted = match &model {
-        Some(m) => input
-            .work_holes
-            .iter()
-            .map(|h| m.predicted_95(&b_t_p, &h.p))
-            .fold(0.0_f64, f64::max),
-        None => fit_only,
-    };
-    let prediction = match &model {
-        Some(_) => Prediction::Rehearsal,
-        None => Prediction::FitOnly,
-    };
-    let residuals = holes
-        .iter()
-        .zip(fit.residuals.iter().zip(&fit.outlier))
-        .map(|(h, (r, o))| Residual {
-            name: h.name.clone(),
-            residual_mm: *r,
-            outlier: *o,
-        })
-        .collect();
-    let removed = fit.removed.iter().map(|&i| holes[i].name.clone()).collect();
+    let (fit_only, predicted, prediction) = predict_work_holes(&input, &fit, model.as_ref());
     let file = ReentryFile {
         cell: cell.name.clone(),
         method: input.method,
         correction: FrameJson::from_transform(&dt),
         product_in_base: FrameJson::from_transform(&(dt * b_t_p)),
         covariance: matrix6_rows(&fit.covariance),
-        residuals,
+        residuals: residuals_of(holes, &fit),
         rms_mm: fit.rms_mm,
         max_residual_mm: fit.max_residual_mm,
         sigma_mm: fit.sigma_mm,
-        removed,
+        removed: fit.removed.iter().map(|&i| holes[i].name.clone()).collect(),
         predicted_max_error_95_mm: predicted,
         prediction,
         rehearsal_change_sigma_mm: model.as_ref().map(|m| m.sigma_new_mm),
@@ -260,6 +209,88 @@ pub async fn compensate(
         cad_nominal: scans.nominal,
         readings: scans.measured,
     })
+}
+
+/// The rehearsal model of the compensation (`None` without a rehearsal of every hole),
+/// with what the validation does not see: the cell's declared budgets, and the product
+/// best-fit's error for the methods that do not absorb it (the fit against CAD through
+/// B_T_P does).
+fn model_of(
+    input: &CompensateInput<'_>,
+    points: &FitPoints,
+    fit: &RigidFit,
+) -> Option<RehearsalModel> {
+    let product = matches!(
+        input.method,
+        CompensationMethod::Tracked | CompensationMethod::Differential
+    )
+    .then_some(input.product_fit);
+    let FitPoints { p, q0, q } = points;
+    match (input.rehearsal, q0) {
+        (Some(r), Some(q0)) => rehearsal_model(r, p, q0, q, fit, &input.product_in_base),
+        _ => None,
+    }
+    .map(|m| m.with_unseen(UnseenBudget::of_cell(input.cell, product)))
+}
+
+/// The refusal of readings that changed since the rehearsal by more than noise, naming
+/// the hole that changed most.
+fn changed_since_rehearsal(m: &RehearsalModel, holes: &[Hole], cell: &Cell) -> WorkflowError {
+    let (hole, change_mm) = match m.most_changed {
+        Some(i) => (holes[i].name.clone(), m.most_changed_mm),
+        None => ("(none left)".to_string(), f64::NAN),
+    };
+    WorkflowError::ChangedSinceRehearsal {
+        hole,
+        change_mm,
+        sigma_new_mm: m.sigma_new_mm,
+        limit_mm: MAX_CHANGE_FACTOR * cell.scanner.sigma_mm,
+    }
+}
+
+/// The largest predicted 95 % error over the work holes: of the fit alone, and the one
+/// reentry.json carries (the rehearsal model's when there is one) with its kind.
+fn predict_work_holes(
+    input: &CompensateInput<'_>,
+    fit: &RigidFit,
+    model: Option<&RehearsalModel>,
+) -> (f64, f64, Prediction) {
+    let b_t_p = input.product_in_base;
+    // Over the work holes (the study predicts at its validation poses, a sample of them):
+    // with the rehearsal each hole's figure is √(Q² + r95(TRE_n + C_u)²), the largest at the hole
+    // farthest from the reference holes' centroid. It holds for holes drilled in the arm
+    // configuration of the validation poses (see `RehearsalModel`).
+    let fit_only = input
+        .work_holes
+        .iter()
+        .map(|h| fit.predicted_error_95(&(b_t_p * Point3::from(h.p)).coords))
+        .fold(0.0_f64, f64::max);
+    let predicted = match model {
+        Some(m) => input
+            .work_holes
+            .iter()
+            .map(|h| m.predicted_95(&b_t_p, &h.p))
+            .fold(0.0_f64, f64::max),
+        None => fit_only,
+    };
+    let prediction = match model {
+        Some(_) => Prediction::Rehearsal,
+        None => Prediction::FitOnly,
+    };
+    (fit_only, predicted, prediction)
+}
+
+/// The fit's residual and outlier flag per reference hole.
+fn residuals_of(holes: &[Hole], fit: &RigidFit) -> Vec<Residual> {
+    holes
+        .iter()
+        .zip(fit.residuals.iter().zip(&fit.outlier))
+        .map(|(h, (r, o))| Residual {
+            name: h.name.clone(),
+            residual_mm: *r,
+            outlier: *o,
+        })
+        .collect()
 }
 
 /// What a method fits: p → q, and the rehearsal's q⁰ in the same form (`None`: no

@@ -36,7 +36,7 @@ use crate::station::{
 use nalgebra::Vector3;
 use reentry_kinematics::frames::{Kuka, Transform, rotation_angle_deg};
 use reentry_metrology::error::Error;
-use reentry_metrology::points::{Hole, read_holes, read_points};
+use reentry_metrology::points::{Hole, PointSet, read_holes, read_points};
 use std::path::{Path, PathBuf};
 
 /// The connected controller and instruments.
@@ -437,26 +437,10 @@ pub async fn run_calibrate(
             "compensation.method = \"{method}\" calibrates with the rehearsal scans of the reference holes: connect the scanner (no --no-rehearsal), or set compensation.method = \"cad\""
         )));
     }
-    let features_path = cell.resolve(&cell.calibration.features);
-    let work_path = cell.resolve(&cell.compensation.work_holes);
-    let features = read_points(&features_path)?;
     // The rehearsal needs the scanner, and the eq. 22 error vectors unless the method
     // needs the scans themselves.
     let rehearse = dev.scanner.is_some() && (poses > 0 || method.needs_rehearsal());
-    let ref_path = cell.resolve(&cell.compensation.reference_holes);
-    let mut inputs = vec![
-        ("cell", opts.cell_file.as_path()),
-        ("features", features_path.as_path()),
-        ("work_holes", work_path.as_path()),
-    ];
-    if rehearse {
-        inputs.push(("reference_holes", ref_path.as_path()));
-    }
-    let reference = match rehearse {
-        true => read_holes(&ref_path)?,
-        false => Vec::new(),
-    };
-    let provenance = Provenance::now(&inputs)?;
+    let (features, reference, provenance) = calibrate_inputs(cell, opts, rehearse)?;
     dev.ensure_tool(cell, &arm).await?;
     ensure_dir(station_path)?;
     let stage = "calibrate";
@@ -471,22 +455,93 @@ pub async fn run_calibrate(
     };
     let mut station = calibrate(input, link, tracker, &mut journal, progress).await?;
     let b_t_p = station.product_in_base(station_path)?;
-    let mut validation = Vec::new();
-    if poses > 0 {
-        let holes = station_validation_holes(cell, &arm, &station, station_path, poses, seed)?;
+    let mut cal = CalibrateRun {
+        cell,
+        arm: &arm,
+        station_path,
+        b_t_p,
+        journal: &mut journal,
+        progress,
+    };
+    let validation = if poses > 0 {
+        cal.validate(&mut station, poses, seed, dev).await?
+    } else {
+        Vec::new()
+    };
+    if rehearse {
+        cal.rehearse(&mut station, &reference, validation, dev)
+            .await?;
+    }
+    journal.check_all_matched()?;
+    station.save(station_path)?;
+    drop(journal);
+    retire(station_path, stage)?;
+    Ok(station)
+}
+
+/// Read the calibration's inputs: the features, the reference holes when it rehearses,
+/// and the provenance of the files read (the cell, features, work holes and, when it
+/// rehearses, the reference holes).
+fn calibrate_inputs(
+    cell: &Cell,
+    opts: &StageOptions,
+    rehearse: bool,
+) -> Result<(PointSet, Vec<Hole>, Provenance), WorkflowError> {
+    let features_path = cell.resolve(&cell.calibration.features);
+    let work_path = cell.resolve(&cell.compensation.work_holes);
+    let features = read_points(&features_path)?;
+    let ref_path = cell.resolve(&cell.compensation.reference_holes);
+    let mut inputs = vec![
+        ("cell", opts.cell_file.as_path()),
+        ("features", features_path.as_path()),
+        ("work_holes", work_path.as_path()),
+    ];
+    if rehearse {
+        inputs.push(("reference_holes", ref_path.as_path()));
+    }
+    let reference = match rehearse {
+        true => read_holes(&ref_path)?,
+        false => Vec::new(),
+    };
+    let provenance = Provenance::now(&inputs)?;
+    Ok((features, reference, provenance))
+}
+
+/// The calibration stage after its sweeps: the cell, the product in base, the journal.
+struct CalibrateRun<'a> {
+    cell: &'a Cell,
+    arm: &'a Arm,
+    station_path: &'a Path,
+    b_t_p: Transform,
+    journal: &'a mut Journal,
+    progress: &'a dyn Progress,
+}
+
+impl CalibrateRun<'_> {
+    /// Validate at `poses` poses: store the validation in `station` and return its error
+    /// vectors (eq. 22) per hole.
+    async fn validate(
+        &mut self,
+        station: &mut StationFile,
+        poses: usize,
+        seed: u64,
+        dev: &mut Devices,
+    ) -> Result<Vec<ErrorVector>, WorkflowError> {
+        let (cell, arm, station_path) = (self.cell, self.arm, self.station_path);
+        let holes = station_validation_holes(cell, arm, station, station_path, poses, seed)?;
         let input = ValidateInput {
             cell,
-            arm: &arm,
+            arm,
             product_in_tracker: station.product_in_tracker(station_path)?,
-            product_in_base: b_t_p,
+            product_in_base: self.b_t_p,
             correction: None,
             holes: &holes,
             stage: super::sequence::STAGE_VALIDATE,
         };
         let (link, tracker) = dev.tracker()?;
-        let vectors = validate_vectors(input, link, tracker, &mut journal, progress).await?;
+        let vectors = validate_vectors(input, link, tracker, self.journal, self.progress).await?;
         station.validation = Some(validation_of(&vectors, arm.status()));
-        validation = holes
+        Ok(holes
             .iter()
             .zip(&vectors)
             .map(|(h, e)| ErrorVector {
@@ -494,22 +549,34 @@ pub async fn run_calibrate(
                 p: [h.p.x, h.p.y, h.p.z],
                 error_mm: [e.x, e.y, e.z],
             })
-            .collect();
+            .collect())
     }
-    if rehearse {
+
+    /// Rehearse the compensation: scan the `reference` holes, store the scans with the
+    /// `validation` vectors in `station`, and with method `tracked` read every reference
+    /// hole through a hole adapter too; set the station's method.
+    async fn rehearse(
+        &mut self,
+        station: &mut StationFile,
+        reference: &[Hole],
+        validation: Vec<ErrorVector>,
+        dev: &mut Devices,
+    ) -> Result<(), WorkflowError> {
+        let (cell, arm) = (self.cell, self.arm);
+        let method = cell.compensation.method;
         let track = method == CompensationMethod::Tracked;
         let (link, scanner, tracker) = dev.both()?;
         let scans = scan_holes(
             cell,
-            &arm,
-            &b_t_p,
-            &reference,
+            arm,
+            &self.b_t_p,
+            reference,
             STAGE_REHEARSAL,
             link,
             scanner,
             track.then_some(&mut *tracker),
-            &mut journal,
-            progress,
+            self.journal,
+            self.progress,
         )
         .await?;
         station.rehearsal = Some(Rehearsal {
@@ -525,11 +592,11 @@ pub async fn run_calibrate(
             validation,
         });
         if track {
-            let m_t_b = station.base_in_tracker(station_path)?;
+            let m_t_b = station.base_in_tracker(self.station_path)?;
             station.tracked = Some(
                 track_holes(
                     cell,
-                    &reference,
+                    reference,
                     &scans,
                     &m_t_b,
                     Rig {
@@ -537,19 +604,15 @@ pub async fn run_calibrate(
                         tracker: Some(tracker),
                         scanner: None,
                     },
-                    &mut journal,
-                    progress,
+                    self.journal,
+                    self.progress,
                 )
                 .await?,
             );
         }
         station.method = method;
+        Ok(())
     }
-    journal.check_all_matched()?;
-    station.save(station_path)?;
-    drop(journal);
-    retire(station_path, stage)?;
-    Ok(station)
 }
 
 /// Method `tracked` at the calibration, after the rehearsal `scans` (with the tracker's
