@@ -167,6 +167,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     r
 }
 
+/// Serve the mock: print its addresses, then answer stdin until `quit` or Ctrl-C.
 async fn serve(
     a: &Args,
     cell: &Cell,
@@ -177,6 +178,39 @@ async fn serve(
     let mock = MockController::start(cell, sim, opts)
         .await
         .context("starting the mock controller")?;
+    print_banner(a, cell, sim, &mock, timing);
+    let mut rx = read_stdin();
+    let mut console = Console {
+        json: a.json,
+        cell,
+        sim,
+        mock: &mock,
+        reentries: 0,
+    };
+    let mut stdin_open = true;
+    loop {
+        let line = tokio::select! {
+            c = tokio::signal::ctrl_c() => {
+                c.context("waiting for Ctrl-C")?;
+                break;
+            }
+            l = rx.recv(), if stdin_open => l,
+        };
+        let Some(line) = line else {
+            // stdin closed (e.g. run in the background): keep serving until Ctrl-C.
+            stdin_open = false;
+            continue;
+        };
+        if !console.answer(&line).await {
+            break;
+        }
+    }
+    mock.shutdown().await;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The mock's addresses, timing and seed (and, as text, the stdin commands).
+fn print_banner(a: &Args, cell: &Cell, sim: &SimConfig, mock: &MockHandle, timing: Timing) {
     let timing_s = match timing {
         Timing::Instant => "instant".to_string(),
         Timing::Scaled(1.0) => "real time".to_string(),
@@ -205,7 +239,11 @@ async fn serve(
             "stdin: reenter [SEED] | truth | status | rsi-on ADDR [CONFIG.xml] | rsi-off | ack | quit — Ctrl-C stops"
         );
     }
-    let (tx, mut rx) = mpsc::channel::<String>(16);
+}
+
+/// The lines of stdin, read on their own thread.
+fn read_stdin() -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel::<String>(16);
     // A plain thread: tokio's stdin would keep the runtime from shutting down.
     std::thread::spawn(move || {
         let stdin = std::io::stdin();
@@ -222,76 +260,80 @@ async fn serve(
             }
         }
     });
-    let mut reentries = 0u64;
-    let mut stdin_open = true;
-    loop {
-        let line = tokio::select! {
-            c = tokio::signal::ctrl_c() => {
-                c.context("waiting for Ctrl-C")?;
-                break;
-            }
-            l = rx.recv(), if stdin_open => l,
-        };
-        let Some(line) = line else {
-            // stdin closed (e.g. run in the background): keep serving until Ctrl-C.
-            stdin_open = false;
-            continue;
-        };
-        let cmd = match parse_line(&line) {
+    rx
+}
+
+/// What the commands on stdin act on, and the re-entries so far.
+struct Console<'a> {
+    json: bool,
+    cell: &'a Cell,
+    sim: &'a SimConfig,
+    mock: &'a MockHandle,
+    reentries: u64,
+}
+
+impl Console<'_> {
+    /// Carry out one line of stdin and answer it; false on `quit`.
+    async fn answer(&mut self, line: &str) -> bool {
+        let (json, mock) = (self.json, self.mock);
+        let cmd = match parse_line(line) {
             Ok(c) => c,
             Err(e) => {
                 say(
-                    a.json,
+                    json,
                     json!({"ok": false, "error": e}),
                     &format!("error: {e}"),
                 );
-                continue;
+                return true;
             }
         };
         match cmd {
             Line::Empty => {}
-            Line::Quit => break,
-            Line::Reenter(seed) => {
-                reentries += 1;
-                let seed = seed.unwrap_or(sim.seed.wrapping_add(reentries));
-                mock.reenter(seed);
-                let dt = mock.correction();
-                let k = Kuka::from_transform(&dt);
-                say(
-                    a.json,
-                    json!({"ok": true, "reentry_seed": seed, "correction": FrameJson::from_transform(&dt)}),
-                    &format!(
-                        "re-entered (seed {seed}); true ΔT = B'_T_B: X {:.3} Y {:.3} Z {:.3} A {:.4} B {:.4} C {:.4}",
-                        k.x, k.y, k.z, k.a, k.b, k.c
-                    ),
-                );
-            }
-            Line::Truth => print_truth(&mock, a.json),
-            Line::Status => print_status(&mock, a.json),
-            Line::RsiOn(addr, file) => match rsi_on(&mock, cell, addr, file).await {
+            Line::Quit => return false,
+            Line::Reenter(seed) => self.reenter(seed),
+            Line::Truth => print_truth(mock, json),
+            Line::Status => print_status(mock, json),
+            Line::RsiOn(addr, file) => match rsi_on(mock, self.cell, addr, file).await {
                 Ok(local) => say(
-                    a.json,
+                    json,
                     json!({"ok": true, "rsi_from": local.to_string(), "rsi_to": addr.to_string()}),
                     &format!("RSI on: {local} → {addr}"),
                 ),
                 Err(e) => say(
-                    a.json,
+                    json,
                     json!({"ok": false, "error": format!("{e:#}")}),
                     &format!("error: {e:#}"),
                 ),
             },
             Line::RsiOff => {
                 mock.stop_rsi().await;
-                print_rsi(&mock.rsi_status(), a.json);
+                print_rsi(&mock.rsi_status(), json);
             }
             Line::Ack => {
                 mock.acknowledge();
-                say(a.json, json!({"ok": true}), "fault acknowledged");
+                say(json, json!({"ok": true}), "fault acknowledged");
             }
         }
+        true
     }
-    mock.shutdown().await;
-    Ok(ExitCode::SUCCESS)
+
+    /// A platform re-entry with `seed` (default: the sim seed plus the re-entries so
+    /// far); prints the true ΔT.
+    fn reenter(&mut self, seed: Option<u64>) {
+        self.reentries += 1;
+        let seed = seed.unwrap_or(self.sim.seed.wrapping_add(self.reentries));
+        self.mock.reenter(seed);
+        let dt = self.mock.correction();
+        let k = Kuka::from_transform(&dt);
+        say(
+            self.json,
+            json!({"ok": true, "reentry_seed": seed, "correction": FrameJson::from_transform(&dt)}),
+            &format!(
+                "re-entered (seed {seed}); true ΔT = B'_T_B: X {:.3} Y {:.3} Z {:.3} A {:.4} B {:.4} C {:.4}",
+                k.x, k.y, k.z, k.a, k.b, k.c
+            ),
+        );
+    }
 }
 
 fn say(json: bool, value: serde_json::Value, text: &str) {

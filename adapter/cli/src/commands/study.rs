@@ -136,33 +136,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     for (name, svg) in s.plots() {
         write_atomic(&a.out.join(name), svg.as_bytes())?;
     }
-    let rows = s.rows();
-    let (cal_mean, cal_max) = s.calibration();
-    let cov = s.coverage();
-    let cov_new = s.coverage_new_holes();
     if a.json {
-        let v = json!({
-            "profile": sim.profile.name(),
-            "ours": OURS.name(),
-            "methods": methods_json(&s),
-            "trials": a.trials,
-            "seed": a.seed,
-            "validation_poses": config.validation_poses,
-            "coverage_95": cov.fraction(),
-            "coverage": {"covered": cov.covered, "points": cov.n, "binomial_sd": cov.binomial_sd(0.95)},
-            "coverage_95_new_holes": cov_new.fraction(),
-            "coverage_new_holes": {"covered": cov_new.covered, "points": cov_new.n, "binomial_sd": cov_new.binomial_sd(0.95)},
-            "calibration": {"mean_error_mm": spread_json(&cal_mean), "max_error_mm": spread_json(&cal_max)},
-            "paper": {
-                "calibration_mean_mm": paper_figures::CALIBRATION_MEAN,
-                "calibration_max_mm": paper_figures::CALIBRATION_MAX,
-                "before_max_mm": paper_figures::BEFORE_MAX,
-                "after_mean_mm": paper_figures::AFTER_MEAN,
-                "after_max_mm": paper_figures::AFTER_MAX,
-            },
-            "rows": rows.iter().map(row_json).collect::<Vec<_>>(),
-            "seconds": elapsed,
-        });
+        let v = study_json(&s, &config, elapsed);
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(ExitCode::SUCCESS);
     }
@@ -174,6 +149,50 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         elapsed
     );
     print_paper_table(&s);
+    print_rows(&s);
+    print_coverage(&s);
+    println!(
+        "wrote {}/study.csv, errors_trial1.svg, max_error_by_trial.svg",
+        a.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The study as `--json` prints it.
+fn study_json(s: &study::Study, config: &StudyConfig, elapsed: f64) -> Value {
+    let rows = s.rows();
+    let (cal_mean, cal_max) = s.calibration();
+    let cov = s.coverage();
+    let cov_new = s.coverage_new_holes();
+    json!({
+        "profile": config.sim.profile.name(),
+        "ours": OURS.name(),
+        "methods": methods_json(s),
+        "trials": config.trials,
+        "seed": config.seed,
+        "validation_poses": config.validation_poses,
+        "coverage_95": cov.fraction(),
+        "coverage": {"covered": cov.covered, "points": cov.n, "binomial_sd": cov.binomial_sd(0.95)},
+        "coverage_95_new_holes": cov_new.fraction(),
+        "coverage_new_holes": {"covered": cov_new.covered, "points": cov_new.n, "binomial_sd": cov_new.binomial_sd(0.95)},
+        "calibration": {"mean_error_mm": spread_json(&cal_mean), "max_error_mm": spread_json(&cal_max)},
+        "paper": {
+            "calibration_mean_mm": paper_figures::CALIBRATION_MEAN,
+            "calibration_max_mm": paper_figures::CALIBRATION_MAX,
+            "before_max_mm": paper_figures::BEFORE_MAX,
+            "after_mean_mm": paper_figures::AFTER_MEAN,
+            "after_max_mm": paper_figures::AFTER_MAX,
+        },
+        "rows": rows.iter().map(row_json).collect::<Vec<_>>(),
+        "seconds": elapsed,
+    })
+}
+
+/// The table of every variant: the calibration, then one line per row with the paper's
+/// figure beside it.
+fn print_rows(s: &study::Study) {
+    let rows = s.rows();
+    let (cal_mean, cal_max) = s.calibration();
     println!(
         "{:<12} {:>5} {:>7} | {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6} | {:>7} {:>8} | paper",
         "method",
@@ -228,6 +247,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             paper_beside(r),
         );
     }
+}
+
+/// The coverage of the predicted 95 % error, at the validation poses and at fresh holes.
+fn print_coverage(s: &study::Study) {
+    let cov = s.coverage();
+    let cov_new = s.coverage_new_holes();
     println!(
         "coverage of the predicted 95 % error (all 'ours' rows): {:.2} % of {} points (binomial sd {:.2} %)",
         100.0 * cov.fraction(),
@@ -239,11 +264,6 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         cov_new.n,
         100.0 * cov_new.fraction(),
     );
-    println!(
-        "wrote {}/study.csv, errors_trial1.svg, max_error_by_trial.svg",
-        a.out.display()
-    );
-    Ok(ExitCode::SUCCESS)
 }
 
 /// The paper's table beside the paper's method and ours in this budget (means over the
