@@ -25,13 +25,16 @@ use reentry_fixtures::krl_host::{DrillOptions, DrillReport, MeanMax, run_drillin
 use reentry_fixtures::mock::{EkiEndpoint, MockOptions};
 use reentry_fixtures::panel;
 use reentry_fixtures::truth::{SimConfig, Truth};
+use reentry_history::Record;
+use reentry_history::capture::Context as HistoryContext;
 use reentry_kinematics::frames::Transform;
 use reentry_metrology::points::read_holes;
-use reentry_station::cell::Cell;
+use reentry_station::cell::{Cell, CompensationMethod};
 use reentry_station::plot::{PALETTE, Plot, RefLine, Series};
-use reentry_station::station::{Prediction, Stats, Validation};
+use reentry_station::station::{Prediction, ReentryFile, Stats, Validation};
 use reentry_station::workflow::run::ToolReport;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -181,13 +184,7 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
     let poses = cell.calibration.validation_poses;
     let bars = Bars::new(a.json);
     let rt = runtime()?;
-    let options = MockOptions {
-        eki_endpoint: match a.eki {
-            Endpoint::Krl => EkiEndpoint::Krl,
-            Endpoint::Rust => EkiEndpoint::Rust,
-        },
-        ..MockOptions::default()
-    };
+    let options = mock_options(a.eki);
     let seq = Sequence::of_demo(&cell, &cell_path, &station_path, &reentry_path, a.seed);
     let run = rt.block_on(station_sequence(&mut cell, &sim, options, &seq, &bars))?;
     let initial = run
@@ -200,19 +197,8 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
         run.compensation,
         run.truth,
     );
-    let figures = |v: &Validation| MethodFigures {
-        initial_mean_mm: initial.error_mm.mean,
-        initial_max_mm: initial.error_mm.max,
-        uncompensated_max_mm: before.error_mm.max,
-        compensated_mean_mm: v.error_mm.mean,
-        compensated_max_mm: v.error_mm.max,
-    };
     let ours = comp.file.method;
-    let mut methods = std::collections::BTreeMap::new();
-    methods.insert(ours.as_str().to_string(), figures(&after));
-    if let Some((_, v)) = &run.paper {
-        methods.insert("paper".to_string(), figures(v));
-    }
+    let methods = methods_of(ours, &initial, &before, &after, run.paper.as_ref());
     let dt = comp.correction;
     let b_t_p = b_t_p_of(&station_path)?;
     // What this calibration needs: the true product in the current base, relative to the
@@ -224,33 +210,17 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
     let report = super::report::demo_report(&out, &cell_path, a.seed, &before)?;
     let product_in_base = dt * b_t_p;
     let krl_files = write_krl(&cell, &out, &product_in_base)?;
-    history.record(|h| {
-        let station = reentry_station::station::StationFile::load(&station_path)?;
-        let rf = reentry_station::station::ReentryFile::load(&reentry_path)?;
-        let inputs = [
-            ("cell", cell_path.as_path()),
-            ("station", station_path.as_path()),
-        ];
-        let outputs: Vec<(&str, &[u8])> = krl_files
-            .iter()
-            .map(|f| (f.name.as_str(), f.contents.as_bytes()))
-            .collect();
-        let detail = serde_json::json!({"mode": "base", "demo_seed": a.seed});
-        let krl_kind = reentry_history::Kind::Krl;
-        Ok(vec![
-            h.calibration(&station, &station_path)?,
-            h.validation(&before, "uncompensated", None, &inputs, None)?,
-            h.compensation(&comp.file, &reentry_path)?,
-            h.validation(
-                &after,
-                "compensated",
-                Some(&rf),
-                &inputs,
-                Some(&reentry_path),
-            )?,
-            h.generated(krl_kind, &inputs, &outputs, Some(&rf), detail)?,
-        ])
-    })?;
+    let records = DemoRecords {
+        seed: a.seed,
+        cell_path: &cell_path,
+        station_path: &station_path,
+        reentry_path: &reentry_path,
+        before: &before,
+        after: &after,
+        reentry: &comp.file,
+        krl_files: &krl_files,
+    };
+    history.record(|h| records.build(h))?;
     let krl_executed = KrlExecuted {
         base: execute_krl(&cell, &truth, &product_in_base, Mode::Base)?.error_mm,
         points: execute_krl(&cell, &truth, &product_in_base, Mode::Points)?.error_mm,
@@ -276,6 +246,85 @@ fn execute(a: &Args) -> anyhow::Result<(Summary, Truth)> {
         out: out.display().to_string(),
     };
     Ok((summary, truth))
+}
+
+/// The mock's options for the chosen EKI endpoint.
+fn mock_options(eki: Endpoint) -> MockOptions {
+    MockOptions {
+        eki_endpoint: match eki {
+            Endpoint::Krl => EkiEndpoint::Krl,
+            Endpoint::Rust => EkiEndpoint::Rust,
+        },
+        ..MockOptions::default()
+    }
+}
+
+/// This run's figures per method: `ours` (validated `after`) and, when it did not refuse,
+/// the paper's plain fit (validated as `paper` holds).
+fn methods_of(
+    ours: CompensationMethod,
+    initial: &Validation,
+    before: &Validation,
+    after: &Validation,
+    paper: Option<&(Transform, Validation)>,
+) -> BTreeMap<String, MethodFigures> {
+    let figures = |v: &Validation| MethodFigures {
+        initial_mean_mm: initial.error_mm.mean,
+        initial_max_mm: initial.error_mm.max,
+        uncompensated_max_mm: before.error_mm.max,
+        compensated_mean_mm: v.error_mm.mean,
+        compensated_max_mm: v.error_mm.max,
+    };
+    let mut methods = BTreeMap::new();
+    methods.insert(ours.as_str().to_string(), figures(after));
+    if let Some((_, v)) = paper {
+        methods.insert("paper".to_string(), figures(v));
+    }
+    methods
+}
+
+/// What the demo records in the station history.
+struct DemoRecords<'a> {
+    seed: u64,
+    cell_path: &'a Path,
+    station_path: &'a Path,
+    reentry_path: &'a Path,
+    before: &'a Validation,
+    after: &'a Validation,
+    reentry: &'a ReentryFile,
+    krl_files: &'a [render::KrlFile],
+}
+
+impl DemoRecords<'_> {
+    /// The records: the calibration, the validation without compensation, the
+    /// compensation, the validation with it, the KRL programs.
+    fn build(&self, h: &HistoryContext) -> reentry_history::Result<Vec<Record>> {
+        let (cell_path, station_path, reentry_path) =
+            (self.cell_path, self.station_path, self.reentry_path);
+        let station = reentry_station::station::StationFile::load(station_path)?;
+        let rf = reentry_station::station::ReentryFile::load(reentry_path)?;
+        let inputs = [("cell", cell_path), ("station", station_path)];
+        let outputs: Vec<(&str, &[u8])> = self
+            .krl_files
+            .iter()
+            .map(|f| (f.name.as_str(), f.contents.as_bytes()))
+            .collect();
+        let detail = serde_json::json!({"mode": "base", "demo_seed": self.seed});
+        let krl_kind = reentry_history::Kind::Krl;
+        Ok(vec![
+            h.calibration(&station, station_path)?,
+            h.validation(self.before, "uncompensated", None, &inputs, None)?,
+            h.compensation(self.reentry, reentry_path)?,
+            h.validation(
+                self.after,
+                "compensated",
+                Some(&rf),
+                &inputs,
+                Some(reentry_path),
+            )?,
+            h.generated(krl_kind, &inputs, &outputs, Some(&rf), detail)?,
+        ])
+    }
 }
 
 /// Render the drilling program of the work holes for `product_in_base` in `mode` and run
@@ -395,7 +444,17 @@ fn write_krl(
     Ok(files)
 }
 
+/// The demo's table: the three columns per method, this run's own figures, then where
+/// its results are.
 fn print_table(s: &Summary, truth_dt: &Transform) {
+    print_methods(s);
+    println!();
+    print_run(s);
+    print_footer(s, truth_dt);
+}
+
+/// The paper's five figures: published, the paper's method on this run, and ours.
+fn print_methods(s: &Summary) {
     let ours = s.ours.as_str();
     let paper_here = s.methods.get("paper");
     let ours_here = s.methods.get(ours);
@@ -420,7 +479,11 @@ fn print_table(s: &Summary, truth_dt: &Transform) {
     row3("before compensation max", &|m| m.uncompensated_max_mm);
     row3("after compensation mean", &|m| m.compensated_mean_mm);
     row3("after compensation max", &|m| m.compensated_max_mm);
-    println!();
+}
+
+/// Ours on this run: the prediction, the executed KRL and the error of ΔT.
+fn print_run(s: &Summary) {
+    let ours = s.ours.as_str();
     let row = |what: &str, paper: Option<f64>, ours: f64| {
         let p = paper.map_or_else(|| "—".to_string(), |v| format!("{v:.4}"));
         println!("{what:<42} {p:>10} {ours:>12.4}");
@@ -480,6 +543,10 @@ fn print_table(s: &Summary, truth_dt: &Transform) {
         None,
         s.correction_error_vs_station.rotation_deg,
     );
+}
+
+/// The true ΔT, the tool check, and where the results and the report are.
+fn print_footer(s: &Summary, truth_dt: &Transform) {
     let t = truth_dt.translation.vector;
     println!(
         "true re-entry ΔT: {:.3} mm ({:.3}, {:.3}, {:.3}), {:.4}°",
