@@ -68,186 +68,261 @@ pub fn lex(file: &Arc<str>, text: &str) -> Result<Vec<Token>> {
     // A data list line of aggregates has a token per 2.5-3 characters (`{X 3497.394,Y
     // -444.100,...}`): room for one per 2 up front, so the list is never copied to grow
     // (capacity not written to is not touched, so the estimate costs no memory).
-    let mut out: Vec<Token> = Vec::with_capacity(text.len() / 2 + 2);
-    let mut i = 0usize;
-    let mut line = 1u32;
-    let mut at_line_start = true;
-    let err = |line: u32, m: String| Error::new(ErrorKind::Syntax, file, line, m);
-    let newline = |out: &mut Vec<Token>, line: u32| {
-        if !matches!(
-            out.last(),
-            Some(Token {
-                tok: Tok::Newline,
-                ..
-            }) | None
-        ) {
-            out.push(Token {
-                tok: Tok::Newline,
-                line,
-            });
-        }
+    let mut lx = Lexer {
+        file,
+        text,
+        b,
+        out: Vec::with_capacity(text.len() / 2 + 2),
+        i: 0,
+        line: 1,
     };
-    while i < b.len() {
-        let c = b[i];
+    let mut at_line_start = true;
+    while lx.i < b.len() {
+        let c = b[lx.i];
         match c {
             b'\n' => {
-                newline(&mut out, line);
-                line += 1;
-                i += 1;
+                lx.newline();
+                lx.line += 1;
+                lx.i += 1;
                 at_line_start = true;
                 continue;
             }
             b'\r' | b' ' | b'\t' | 0x0c => {
-                i += 1;
+                lx.i += 1;
                 continue;
             }
             b';' => {
-                while i < b.len() && b[i] != b'\n' {
-                    i += 1;
-                }
+                lx.skip_to_line_end();
                 continue;
             }
             b'&' if at_line_start => {
-                while i < b.len() && b[i] != b'\n' {
-                    i += 1;
-                }
+                lx.skip_to_line_end();
                 continue;
             }
             _ => {}
         }
         at_line_start = false;
         if c.is_ascii_alphabetic() || c == b'_' || c == b'$' {
-            let start = i;
-            while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == b'_' || b[i] == b'$') {
-                i += 1;
-            }
-            out.push(Token {
-                tok: Tok::Ident(text[start..i].to_ascii_uppercase()),
-                line,
-            });
-        } else if c.is_ascii_digit() || (c == b'.' && b.get(i + 1).is_some_and(u8::is_ascii_digit))
+            lx.ident();
+        } else if c.is_ascii_digit()
+            || (c == b'.' && b.get(lx.i + 1).is_some_and(u8::is_ascii_digit))
         {
-            let start = i;
-            while i < b.len() && b[i].is_ascii_digit() {
-                i += 1;
-            }
-            let mut real = false;
-            if i < b.len()
-                && b[i] == b'.'
-                && b.get(i + 1)
-                    .is_none_or(|d| !d.is_ascii_alphabetic() || matches!(d, b'e' | b'E'))
-            {
-                real = true;
-                i += 1;
-                while i < b.len() && b[i].is_ascii_digit() {
-                    i += 1;
-                }
-            }
-            if i < b.len() && (b[i] == b'e' || b[i] == b'E') {
-                let mut j = i + 1;
-                if j < b.len() && (b[j] == b'+' || b[j] == b'-') {
-                    j += 1;
-                }
-                if j < b.len() && b[j].is_ascii_digit() {
-                    real = true;
-                    i = j;
-                    while i < b.len() && b[i].is_ascii_digit() {
-                        i += 1;
-                    }
-                }
-            }
-            if i < b.len() && (b[i].is_ascii_alphabetic() || b[i] == b'_') {
-                return Err(err(
-                    line,
-                    format!("malformed number `{}`", &text[start..=i]),
-                ));
-            }
-            let s = &text[start..i];
-            let tok = if real {
-                Tok::Real(
-                    s.parse()
-                        .map_err(|_| err(line, format!("malformed number `{s}`")))?,
-                )
-            } else {
-                Tok::Int(
-                    s.parse()
-                        .map_err(|_| err(line, format!("integer `{s}` out of range")))?,
-                )
-            };
-            out.push(Token { tok, line });
+            lx.number()?;
         } else if c == b'"' {
-            let start = i + 1;
-            i += 1;
-            while i < b.len() && b[i] != b'"' && b[i] != b'\n' {
-                i += 1;
-            }
-            if i >= b.len() || b[i] != b'"' {
-                return Err(err(line, "string not closed on its line".into()));
-            }
-            out.push(Token {
-                tok: Tok::Str(text[start..i].to_string()),
-                line,
-            });
-            i += 1;
+            lx.string()?;
         } else if c == b'\'' {
-            // 'B0101' binary or 'H1F' hexadecimal integer.
-            let start = i + 1;
-            i += 1;
-            while i < b.len() && b[i] != b'\'' && b[i] != b'\n' {
-                i += 1;
-            }
-            if i >= b.len() || b[i] != b'\'' {
-                return Err(err(line, "`'` literal not closed on its line".into()));
-            }
-            let s = &text[start..i];
-            i += 1;
-            let (radix, digits) = match s.as_bytes().first() {
-                Some(b'B' | b'b') => (2, &s[1..]),
-                Some(b'H' | b'h') => (16, &s[1..]),
-                _ => return Err(err(line, format!("`'{s}'` is neither 'B...' nor 'H...'"))),
-            };
-            let v = i64::from_str_radix(digits, radix)
-                .map_err(|_| err(line, format!("malformed literal `'{s}'`")))?;
-            out.push(Token {
-                tok: Tok::Int(v),
-                line,
-            });
+            lx.radix_literal()?;
         } else if c == b'#' {
-            let start = i + 1;
-            i += 1;
-            while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == b'_' || b[i] == b'$') {
-                i += 1;
-            }
-            if i == start {
-                return Err(err(line, "`#` not followed by an enum name".into()));
-            }
-            out.push(Token {
-                tok: Tok::Enum(text[start..i].to_ascii_uppercase()),
-                line,
-            });
+            lx.enum_literal()?;
         } else {
-            let rest = &text[i..];
-            match PUNCTS.iter().find(|p| rest.starts_with(**p)) {
-                Some(p) => {
-                    out.push(Token {
-                        tok: Tok::Punct(p),
-                        line,
-                    });
-                    i += p.len();
-                }
-                None => {
-                    let ch = rest.chars().next().unwrap_or('?');
-                    return Err(err(line, format!("unexpected character {ch:?}")));
-                }
-            }
+            lx.punct()?;
         }
     }
-    newline(&mut out, line);
+    lx.newline();
+    let line = lx.line;
+    let mut out = lx.out;
     out.push(Token {
         tok: Tok::Eof,
         line,
     });
     Ok(out)
+}
+
+/// The lexer's state: the text, the position in it, the current line and the tokens so far.
+struct Lexer<'a> {
+    file: &'a Arc<str>,
+    text: &'a str,
+    b: &'a [u8],
+    out: Vec<Token>,
+    i: usize,
+    line: u32,
+}
+
+impl Lexer<'_> {
+    /// A syntax error at `line`.
+    fn err(&self, line: u32, m: String) -> Error {
+        Error::new(ErrorKind::Syntax, self.file, line, m)
+    }
+
+    /// Push a [`Tok::Newline`] unless the list is empty or already ends with one.
+    fn newline(&mut self) {
+        if !matches!(
+            self.out.last(),
+            Some(Token {
+                tok: Tok::Newline,
+                ..
+            }) | None
+        ) {
+            self.out.push(Token {
+                tok: Tok::Newline,
+                line: self.line,
+            });
+        }
+    }
+
+    /// Skip to the line end (not past it): a comment or a header line.
+    fn skip_to_line_end(&mut self) {
+        let b = self.b;
+        while self.i < b.len() && b[self.i] != b'\n' {
+            self.i += 1;
+        }
+    }
+
+    /// Lex an identifier or keyword (upper-cased).
+    fn ident(&mut self) {
+        let (b, text) = (self.b, self.text);
+        let start = self.i;
+        let mut i = self.i;
+        while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == b'_' || b[i] == b'$') {
+            i += 1;
+        }
+        self.i = i;
+        self.out.push(Token {
+            tok: Tok::Ident(text[start..i].to_ascii_uppercase()),
+            line: self.line,
+        });
+    }
+
+    /// Lex an integer or real number (`12`, `1.5`, `.5`, `1E-3`).
+    fn number(&mut self) -> Result<()> {
+        let (b, text, line) = (self.b, self.text, self.line);
+        let mut i = self.i;
+        let start = i;
+        while i < b.len() && b[i].is_ascii_digit() {
+            i += 1;
+        }
+        let mut real = false;
+        if i < b.len()
+            && b[i] == b'.'
+            && b.get(i + 1)
+                .is_none_or(|d| !d.is_ascii_alphabetic() || matches!(d, b'e' | b'E'))
+        {
+            real = true;
+            i += 1;
+            while i < b.len() && b[i].is_ascii_digit() {
+                i += 1;
+            }
+        }
+        if i < b.len() && (b[i] == b'e' || b[i] == b'E') {
+            let mut j = i + 1;
+            if j < b.len() && (b[j] == b'+' || b[j] == b'-') {
+                j += 1;
+            }
+            if j < b.len() && b[j].is_ascii_digit() {
+                real = true;
+                i = j;
+                while i < b.len() && b[i].is_ascii_digit() {
+                    i += 1;
+                }
+            }
+        }
+        self.i = i;
+        if i < b.len() && (b[i].is_ascii_alphabetic() || b[i] == b'_') {
+            return Err(self.err(line, format!("malformed number `{}`", &text[start..=i])));
+        }
+        let s = &text[start..i];
+        let tok = if real {
+            Tok::Real(
+                s.parse()
+                    .map_err(|_| self.err(line, format!("malformed number `{s}`")))?,
+            )
+        } else {
+            Tok::Int(
+                s.parse()
+                    .map_err(|_| self.err(line, format!("integer `{s}` out of range")))?,
+            )
+        };
+        self.out.push(Token { tok, line });
+        Ok(())
+    }
+
+    /// Lex a string literal (closed on its line).
+    fn string(&mut self) -> Result<()> {
+        let (b, text, line) = (self.b, self.text, self.line);
+        let start = self.i + 1;
+        let mut i = self.i + 1;
+        while i < b.len() && b[i] != b'"' && b[i] != b'\n' {
+            i += 1;
+        }
+        self.i = i;
+        if i >= b.len() || b[i] != b'"' {
+            return Err(self.err(line, "string not closed on its line".into()));
+        }
+        self.out.push(Token {
+            tok: Tok::Str(text[start..i].to_string()),
+            line,
+        });
+        self.i = i + 1;
+        Ok(())
+    }
+
+    /// Lex a `'B0101'` binary or `'H1F'` hexadecimal integer.
+    fn radix_literal(&mut self) -> Result<()> {
+        let (b, text, line) = (self.b, self.text, self.line);
+        let start = self.i + 1;
+        let mut i = self.i + 1;
+        while i < b.len() && b[i] != b'\'' && b[i] != b'\n' {
+            i += 1;
+        }
+        self.i = i;
+        if i >= b.len() || b[i] != b'\'' {
+            return Err(self.err(line, "`'` literal not closed on its line".into()));
+        }
+        let s = &text[start..i];
+        self.i = i + 1;
+        let (radix, digits) = match s.as_bytes().first() {
+            Some(b'B' | b'b') => (2, &s[1..]),
+            Some(b'H' | b'h') => (16, &s[1..]),
+            _ => {
+                return Err(self.err(line, format!("`'{s}'` is neither 'B...' nor 'H...'")));
+            }
+        };
+        let v = i64::from_str_radix(digits, radix)
+            .map_err(|_| self.err(line, format!("malformed literal `'{s}'`")))?;
+        self.out.push(Token {
+            tok: Tok::Int(v),
+            line,
+        });
+        Ok(())
+    }
+
+    /// Lex an enum literal `#NAME` (upper-cased, without `#`).
+    fn enum_literal(&mut self) -> Result<()> {
+        let (b, text, line) = (self.b, self.text, self.line);
+        let start = self.i + 1;
+        let mut i = self.i + 1;
+        while i < b.len() && (b[i].is_ascii_alphanumeric() || b[i] == b'_' || b[i] == b'$') {
+            i += 1;
+        }
+        self.i = i;
+        if i == start {
+            return Err(self.err(line, "`#` not followed by an enum name".into()));
+        }
+        self.out.push(Token {
+            tok: Tok::Enum(text[start..i].to_ascii_uppercase()),
+            line,
+        });
+        Ok(())
+    }
+
+    /// Lex punctuation or an operator (longest first), or refuse the character.
+    fn punct(&mut self) -> Result<()> {
+        let rest = &self.text[self.i..];
+        match PUNCTS.iter().find(|p| rest.starts_with(**p)) {
+            Some(p) => {
+                self.out.push(Token {
+                    tok: Tok::Punct(p),
+                    line: self.line,
+                });
+                self.i += p.len();
+                Ok(())
+            }
+            None => {
+                let ch = rest.chars().next().unwrap_or('?');
+                Err(self.err(self.line, format!("unexpected character {ch:?}")))
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -127,6 +127,22 @@ pub fn is_keyword(s: &str) -> bool {
 
 const UNSUPPORTED: &[&str] = &["ANIN", "ANOUT", "CIRC_REL", "IMPORT"];
 
+/// Words that close a block (or start its next part): out of place where a statement starts.
+const BLOCK_ENDS: &[&str] = &[
+    "END",
+    "ENDFCT",
+    "ENDIF",
+    "ENDFOR",
+    "ENDLOOP",
+    "ENDWHILE",
+    "ENDSWITCH",
+    "UNTIL",
+    "ELSE",
+    "CASE",
+    "DEFAULT",
+    "ENDDAT",
+];
+
 struct Parser<'a> {
     toks: &'a [Token],
     pos: usize,
@@ -651,6 +667,7 @@ impl<'a> Parser<'a> {
         }
     }
 
+    /// One statement (and its line end); `ends` are the words that close the enclosing block.
     fn stmt(&mut self, ends: &[&str]) -> Result<Stmt> {
         let line = self.line();
         let kw: &'a str = match self.peek() {
@@ -661,80 +678,9 @@ impl<'a> Parser<'a> {
             k
         } else {
             match kw {
-                "IF" => {
-                    self.bump();
-                    let c = self.expr()?;
-                    self.expect_kw("THEN")?;
-                    self.end_of_line()?;
-                    let t = self.block(&["ELSE", "ENDIF"])?;
-                    let e = if self.eat_kw("ELSE") {
-                        self.end_of_line()?;
-                        self.block(&["ENDIF"])?
-                    } else {
-                        vec![]
-                    };
-                    self.expect_kw("ENDIF")?;
-                    StmtKind::If(Box::new(c), t, e)
-                }
-                "SWITCH" => {
-                    self.bump();
-                    let e = self.expr()?;
-                    self.end_of_line()?;
-                    let mut cases = vec![];
-                    let mut default = None;
-                    loop {
-                        self.skip_newlines();
-                        let cline = self.line();
-                        if self.eat_kw("CASE") {
-                            if default.is_some() {
-                                return Err(self.err("CASE after DEFAULT"));
-                            }
-                            let mut vals = vec![self.expr()?];
-                            while self.eat_punct(",") {
-                                vals.push(self.expr()?);
-                            }
-                            self.end_of_line()?;
-                            let b = self.block(&["CASE", "DEFAULT", "ENDSWITCH"])?;
-                            cases.push((vals, b, cline));
-                        } else if self.eat_kw("DEFAULT") {
-                            if default.is_some() {
-                                return Err(self.err("second DEFAULT"));
-                            }
-                            self.end_of_line()?;
-                            default = Some(self.block(&["CASE", "DEFAULT", "ENDSWITCH"])?);
-                        } else if self.eat_kw("ENDSWITCH") {
-                            break;
-                        } else {
-                            return Err(self.unexpected("CASE, DEFAULT or ENDSWITCH"));
-                        }
-                    }
-                    if cases.is_empty() {
-                        return Err(Error::new(
-                            ErrorKind::Syntax,
-                            self.file,
-                            line,
-                            "SWITCH without CASE",
-                        ));
-                    }
-                    StmtKind::Switch(Box::new(e), cases, default)
-                }
-                "FOR" => {
-                    self.bump();
-                    let v = self.ident("a counter variable")?;
-                    self.expect_punct("=")?;
-                    let a = self.expr()?;
-                    self.expect_kw("TO")?;
-                    let b = self.expr()?;
-                    let s = if self.eat_kw("STEP") {
-                        Some(self.expr()?)
-                    } else {
-                        None
-                    };
-                    self.end_of_line()?;
-                    let body = self.block(&["ENDFOR"])?;
-                    self.expect_kw("ENDFOR")?;
-                    StmtKind::For(v, Box::new(a), Box::new(b), s.map(Box::new), body)
-                }
+                "IF" => self.if_stmt()?,
+                "SWITCH" => self.switch_stmt(line)?,
+                "FOR" => self.for_stmt()?,
                 "LOOP" => {
                     self.bump();
                     self.end_of_line()?;
@@ -788,99 +734,183 @@ impl<'a> Parser<'a> {
                         return Err(self.unexpected("FOR or SEC after WAIT"));
                     }
                 }
-                "GLOBAL" | "INTERRUPT" => {
-                    self.eat_kw("GLOBAL");
-                    self.expect_kw("INTERRUPT")?;
-                    if self.eat_kw("DECL") {
-                        let n = self.expr()?;
-                        self.expect_kw("WHEN")?;
-                        let c = self.expr()?;
-                        self.expect_kw("DO")?;
-                        let name = self.ident("a routine name")?;
-                        self.expect_punct("(")?;
-                        let args = self.args()?;
-                        StmtKind::InterruptDecl(Box::new(n), Box::new(c), name, args)
-                    } else {
-                        let what = match self.peek() {
-                            Tok::Ident(s)
-                                if matches!(s.as_str(), "ON" | "OFF" | "ENABLE" | "DISABLE") =>
-                            {
-                                s.clone()
-                            }
-                            _ => return Err(self.unexpected("DECL, ON, OFF, ENABLE or DISABLE")),
-                        };
-                        self.bump();
-                        let n = if matches!(self.peek(), Tok::Newline | Tok::Eof) {
-                            None
-                        } else {
-                            Some(self.expr()?)
-                        };
-                        StmtKind::InterruptCtl(what, n.map(Box::new))
-                    }
-                }
+                "GLOBAL" | "INTERRUPT" => self.interrupt_stmt()?,
                 k if UNSUPPORTED.contains(&k) => {
                     return Err(self.err(format!("`{k}` is not supported by this KRL interpreter")));
                 }
-                k if matches!(
-                    k,
-                    "END"
-                        | "ENDFCT"
-                        | "ENDIF"
-                        | "ENDFOR"
-                        | "ENDLOOP"
-                        | "ENDWHILE"
-                        | "ENDSWITCH"
-                        | "UNTIL"
-                        | "ELSE"
-                        | "CASE"
-                        | "DEFAULT"
-                        | "ENDDAT"
-                ) =>
-                {
-                    let want = ends
-                        .iter()
-                        .rev()
-                        .find(|e| e.starts_with("END") || **e == "UNTIL")
-                        .unwrap_or(&"a statement");
-                    return Err(self.err(format!("{want} missing before `{k}`")));
+                k if BLOCK_ENDS.contains(&k) || is_keyword(k) => {
+                    return Err(self.misplaced_keyword(k, ends));
                 }
-                k if is_keyword(k) => {
-                    if matches!(k, "DECL" | "STRUC" | "ENUM") || self.looks_like_decl() {
-                        return Err(self.err("declaration after the first statement"));
-                    }
-                    return Err(self.err(format!(
-                        "unexpected `{k}`{}",
-                        if ends.is_empty() {
-                            String::new()
-                        } else {
-                            format!(" (expected a statement or {})", ends.join("/"))
-                        }
-                    )));
-                }
-                _ => {
-                    // `ELSEIF mode == 2 THEN` would read as a declaration of `MODE`.
-                    if matches!(self.peek(), Tok::Ident(s) if s == "ELSEIF" || s == "ELSIF") {
-                        return Err(self.err(
-                            "`ELSEIF` is not KRL: write ELSE with an IF ... ENDIF inside it",
-                        ));
-                    }
-                    if self.looks_like_decl() {
-                        return Err(self.err("declaration after the first statement"));
-                    }
-                    let target = self.postfix()?;
-                    if self.eat_punct("=") {
-                        let v = self.expr()?;
-                        StmtKind::Assign(Box::new(target), Box::new(v))
-                    } else if let ExprKind::Call(n, a) = target.kind {
-                        StmtKind::Call(n, a)
-                    } else {
-                        return Err(self.unexpected("`=` or a call"));
-                    }
-                }
+                _ => self.assign_or_call()?,
             }
         };
         self.end_of_line()?;
         Ok(Stmt { kind, line })
+    }
+
+    /// `IF c THEN ... [ELSE ...] ENDIF`.
+    fn if_stmt(&mut self) -> Result<StmtKind> {
+        self.bump();
+        let c = self.expr()?;
+        self.expect_kw("THEN")?;
+        self.end_of_line()?;
+        let t = self.block(&["ELSE", "ENDIF"])?;
+        let e = if self.eat_kw("ELSE") {
+            self.end_of_line()?;
+            self.block(&["ENDIF"])?
+        } else {
+            vec![]
+        };
+        self.expect_kw("ENDIF")?;
+        Ok(StmtKind::If(Box::new(c), t, e))
+    }
+
+    /// `SWITCH e` with its `CASE`s and `DEFAULT` up to `ENDSWITCH`; `line`: the `SWITCH`'s.
+    fn switch_stmt(&mut self, line: u32) -> Result<StmtKind> {
+        self.bump();
+        let e = self.expr()?;
+        self.end_of_line()?;
+        let mut cases = vec![];
+        let mut default = None;
+        loop {
+            self.skip_newlines();
+            let cline = self.line();
+            if self.eat_kw("CASE") {
+                if default.is_some() {
+                    return Err(self.err("CASE after DEFAULT"));
+                }
+                let mut vals = vec![self.expr()?];
+                while self.eat_punct(",") {
+                    vals.push(self.expr()?);
+                }
+                self.end_of_line()?;
+                let b = self.block(&["CASE", "DEFAULT", "ENDSWITCH"])?;
+                cases.push((vals, b, cline));
+            } else if self.eat_kw("DEFAULT") {
+                if default.is_some() {
+                    return Err(self.err("second DEFAULT"));
+                }
+                self.end_of_line()?;
+                default = Some(self.block(&["CASE", "DEFAULT", "ENDSWITCH"])?);
+            } else if self.eat_kw("ENDSWITCH") {
+                break;
+            } else {
+                return Err(self.unexpected("CASE, DEFAULT or ENDSWITCH"));
+            }
+        }
+        if cases.is_empty() {
+            return Err(Error::new(
+                ErrorKind::Syntax,
+                self.file,
+                line,
+                "SWITCH without CASE",
+            ));
+        }
+        Ok(StmtKind::Switch(Box::new(e), cases, default))
+    }
+
+    /// `FOR v = a TO b [STEP s] ... ENDFOR`.
+    fn for_stmt(&mut self) -> Result<StmtKind> {
+        self.bump();
+        let v = self.ident("a counter variable")?;
+        self.expect_punct("=")?;
+        let a = self.expr()?;
+        self.expect_kw("TO")?;
+        let b = self.expr()?;
+        let s = if self.eat_kw("STEP") {
+            Some(self.expr()?)
+        } else {
+            None
+        };
+        self.end_of_line()?;
+        let body = self.block(&["ENDFOR"])?;
+        self.expect_kw("ENDFOR")?;
+        Ok(StmtKind::For(
+            v,
+            Box::new(a),
+            Box::new(b),
+            s.map(Box::new),
+            body,
+        ))
+    }
+
+    /// `[GLOBAL] INTERRUPT DECL n WHEN c DO f(...)` or `INTERRUPT ON|OFF|ENABLE|DISABLE [n]`.
+    fn interrupt_stmt(&mut self) -> Result<StmtKind> {
+        self.eat_kw("GLOBAL");
+        self.expect_kw("INTERRUPT")?;
+        if self.eat_kw("DECL") {
+            let n = self.expr()?;
+            self.expect_kw("WHEN")?;
+            let c = self.expr()?;
+            self.expect_kw("DO")?;
+            let name = self.ident("a routine name")?;
+            self.expect_punct("(")?;
+            let args = self.args()?;
+            Ok(StmtKind::InterruptDecl(
+                Box::new(n),
+                Box::new(c),
+                name,
+                args,
+            ))
+        } else {
+            let what = match self.peek() {
+                Tok::Ident(s) if matches!(s.as_str(), "ON" | "OFF" | "ENABLE" | "DISABLE") => {
+                    s.clone()
+                }
+                _ => return Err(self.unexpected("DECL, ON, OFF, ENABLE or DISABLE")),
+            };
+            self.bump();
+            let n = if matches!(self.peek(), Tok::Newline | Tok::Eof) {
+                None
+            } else {
+                Some(self.expr()?)
+            };
+            Ok(StmtKind::InterruptCtl(what, n.map(Box::new)))
+        }
+    }
+
+    /// The error for a keyword `k` where a statement should start: a block end that closes
+    /// nothing open, a late declaration, or a word out of place.
+    fn misplaced_keyword(&self, k: &str, ends: &[&str]) -> Error {
+        if BLOCK_ENDS.contains(&k) {
+            let want = ends
+                .iter()
+                .rev()
+                .find(|e| e.starts_with("END") || **e == "UNTIL")
+                .unwrap_or(&"a statement");
+            return self.err(format!("{want} missing before `{k}`"));
+        }
+        if matches!(k, "DECL" | "STRUC" | "ENUM") || self.looks_like_decl() {
+            return self.err("declaration after the first statement");
+        }
+        self.err(format!(
+            "unexpected `{k}`{}",
+            if ends.is_empty() {
+                String::new()
+            } else {
+                format!(" (expected a statement or {})", ends.join("/"))
+            }
+        ))
+    }
+
+    /// An assignment `target = value` or a call `name(args)`.
+    fn assign_or_call(&mut self) -> Result<StmtKind> {
+        // `ELSEIF mode == 2 THEN` would read as a declaration of `MODE`.
+        if matches!(self.peek(), Tok::Ident(s) if s == "ELSEIF" || s == "ELSIF") {
+            return Err(self.err("`ELSEIF` is not KRL: write ELSE with an IF ... ENDIF inside it"));
+        }
+        if self.looks_like_decl() {
+            return Err(self.err("declaration after the first statement"));
+        }
+        let target = self.postfix()?;
+        if self.eat_punct("=") {
+            let v = self.expr()?;
+            Ok(StmtKind::Assign(Box::new(target), Box::new(v)))
+        } else if let ExprKind::Call(n, a) = target.kind {
+            Ok(StmtKind::Call(n, a))
+        } else {
+            Err(self.unexpected("`=` or a call"))
+        }
     }
 
     /// Motions, spline blocks, jumps, triggers and error handling statements; `None`:
