@@ -83,6 +83,14 @@ enum Flow {
     Goto(usize),
 }
 
+/// The counter values of a `FOR` loop: from, to (inclusive) and step.
+#[derive(Clone, Copy)]
+struct CounterRange {
+    from: i32,
+    to: i32,
+    step: i32,
+}
+
 struct Frame {
     locals: Vec<Value>,
     file: Arc<str>,
@@ -196,6 +204,156 @@ fn axes_of(v: &Value, what: &str) -> R<Axes> {
         a.e[k] = v.field(6 + k).and_then(Value::as_f64).unwrap_or(0.0);
     }
     Ok(a)
+}
+
+/// BAS: set every axis of the axis percentage array in `g[slot]` to `x` % (rounded).
+fn bas_set_axis(g: &mut [Value], slot: usize, x: f64) -> R<()> {
+    let xi = x.round();
+    if !(0.0..=100.0).contains(&xi) {
+        return rt(format!("BAS: {x} % outside 0..100"));
+    }
+    if let Value::Array(a) = &mut g[slot] {
+        a.iter_mut().for_each(|e| *e = Value::Int(xi as i32));
+    }
+    Ok(())
+}
+
+/// BAS: set component `i` of the structure in `g[slot]` to `x`.
+fn bas_set_field(g: &mut [Value], slot: usize, i: usize, x: Value) {
+    if let Value::Struct(fs) = &mut g[slot] {
+        fs[i] = x;
+    }
+}
+
+/// BAS: read component `i` (named `what` in messages) of the structure in `g[slot]`.
+fn bas_read(g: &[Value], slot: usize, i: usize, what: &str) -> R<f64> {
+    match g[slot].field(i) {
+        Some(v) => num(v).map_err(|_| {
+            Fault::Msg(
+                ErrorKind::Runtime,
+                format!("BAS: {what} is invalid (never assigned)"),
+            )
+        }),
+        None => rt(format!("BAS: {what} missing")),
+    }
+}
+
+/// ABS, SQRT, the trigonometric built-ins (degrees) and INV_POS on their argument values.
+fn math_builtin(b: Builtin, vals: &[Value]) -> R<Value> {
+    let real = |v: &Value| num(v);
+    let domain = |x: f64, what: &str| -> R<f64> {
+        if x.is_finite() {
+            Ok(x)
+        } else {
+            rt(format!("{what}: argument out of range"))
+        }
+    };
+    Ok(match b {
+        Builtin::Abs => match &vals[0] {
+            Value::Int(i) => Value::Int(
+                i.checked_abs()
+                    .ok_or_else(|| Fault::Msg(ErrorKind::Runtime, "INT overflow".into()))?,
+            ),
+            v => Value::Real(real(v)?.abs()),
+        },
+        Builtin::Sqrt => Value::Real(domain(real(&vals[0])?.sqrt(), "SQRT")?),
+        Builtin::Sin => Value::Real(real(&vals[0])?.to_radians().sin()),
+        Builtin::Cos => Value::Real(real(&vals[0])?.to_radians().cos()),
+        Builtin::Tan => Value::Real(domain(real(&vals[0])?.to_radians().tan(), "TAN")?),
+        Builtin::Asin => Value::Real(domain(real(&vals[0])?.asin(), "ASIN")?.to_degrees()),
+        Builtin::Acos => Value::Real(domain(real(&vals[0])?.acos(), "ACOS")?.to_degrees()),
+        Builtin::Atan2 => Value::Real(real(&vals[0])?.atan2(real(&vals[1])?).to_degrees()),
+        Builtin::InvPos => {
+            let k = to_kuka(&vals[0], "INV_POS argument")?;
+            let inv = Kuka::from_transform(&k.to_transform().inverse());
+            let mut v = vals[0].clone();
+            if let Value::Struct(fs) = &mut v {
+                for (slot, x) in fs.iter_mut().zip(inv.to_array()) {
+                    *slot = Value::Real(x);
+                }
+            }
+            v
+        }
+        _ => return rt("internal error: built-in dispatch"),
+    })
+}
+
+/// The string built-ins other than StrFind on their argument values (OUT ones are
+/// written back by the caller).
+fn string_builtin(b: Builtin, vals: &mut [Value]) -> R<Value> {
+    let text = |v: &Value| {
+        v.text()
+            .ok_or_else(|| Fault::Msg(ErrorKind::Runtime, "not a string".into()))
+    };
+    let cap = |v: &Value| match v {
+        Value::Array(a) => a.len(),
+        _ => 0,
+    };
+    Ok(match b {
+        Builtin::StrLen => Value::Int(text(&vals[0])?.len() as i32),
+        Builtin::StrClear => {
+            let ok = vals[0].set_text("");
+            Value::Bool(ok)
+        }
+        Builtin::StrCopy => {
+            let s = text(&vals[1])?;
+            let ok = s.len() <= cap(&vals[0]) && vals[0].set_text(&s);
+            Value::Bool(ok)
+        }
+        Builtin::StrAdd => {
+            let mut s = text(&vals[0])?;
+            s.push_str(&text(&vals[1])?);
+            if s.len() <= cap(&vals[0]) && vals[0].set_text(&s) {
+                Value::Int(s.len() as i32)
+            } else {
+                Value::Int(0)
+            }
+        }
+        Builtin::StrComp => {
+            let a = text(&vals[0])?;
+            let c = text(&vals[1])?;
+            let case_sensitive = match &vals[2] {
+                Value::Enum(e) => e.as_ref() == "CASE_SENS",
+                _ => return rt("StrComp: case mode is invalid (never assigned)"),
+            };
+            Value::Bool(if case_sensitive {
+                a == c
+            } else {
+                a.eq_ignore_ascii_case(&c)
+            })
+        }
+        // The declared length (a string literal: its length).
+        Builtin::StrDeclLen => Value::Int(match &vals[0] {
+            Value::Array(a) => a.len() as i32,
+            v => text(v)?.len() as i32,
+        }),
+        Builtin::StrToInt | Builtin::StrToReal | Builtin::StrToBool => {
+            // Converted, or FALSE with the variable left as it was.
+            let t = text(&vals[0])?;
+            let t = t.trim();
+            let v = match b {
+                Builtin::StrToInt => t.parse::<i32>().ok().map(Value::Int),
+                Builtin::StrToReal => t
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .map(Value::Real),
+                _ => match t.to_ascii_uppercase().as_str() {
+                    "TRUE" => Some(Value::Bool(true)),
+                    "FALSE" => Some(Value::Bool(false)),
+                    _ => None,
+                },
+            };
+            match v {
+                Some(v) => {
+                    vals[1] = v;
+                    Value::Bool(true)
+                }
+                None => Value::Bool(false),
+            }
+        }
+        _ => return rt("internal error: built-in dispatch"),
+    })
 }
 
 fn opt_u8(v: Option<&Value>) -> Option<u8> {
@@ -498,95 +656,22 @@ impl<'p> Interpreter<'p> {
                 let c = truth(&self.eval_expr(host, f, c)?, "IF condition")?;
                 return self.block(host, f, if c { t } else { e });
             }
-            S::Switch(e, cases, default) => {
-                let v = self.eval_expr(host, f, e)?;
-                if v == Value::Unset {
-                    return rt("SWITCH value is invalid (never assigned)");
-                }
-                let body = cases
-                    .iter()
-                    .find(|(vs, _)| vs.contains(&v))
-                    .map(|(_, b)| b)
-                    .unwrap_or(default);
-                return self.block(host, f, body);
-            }
+            S::Switch(e, cases, default) => return self.switch_stmt(host, f, e, cases, default),
             S::For(p, a, b, step, body) => {
                 let a = int(&self.eval_expr(host, f, a)?)?;
                 let b = int(&self.eval_expr(host, f, b)?)?;
-                let mut i = i64::from(a);
-                let step = i64::from(*step);
-                while (step > 0 && i <= i64::from(b)) || (step < 0 && i >= i64::from(b)) {
-                    let offs = self.offsets(host, f, &p.steps)?;
-                    self.write(host, f, p.root, &offs, Value::Int(i as i32), false, &p.name)?;
-                    match self.block(host, f, body)? {
-                        Flow::Next => {}
-                        Flow::Exit => return Ok(Flow::Next),
-                        r => return Ok(r),
-                    }
-                    let offs = self.offsets(host, f, &p.steps)?;
-                    i = i64::from(int(&self.read_raw(host, f, p.root, &offs, &p.name)?)?) + step;
-                }
-                // The counter holds the first value that failed the test, as on the controller.
-                if let Ok(v) = i32::try_from(i) {
-                    let offs = self.offsets(host, f, &p.steps)?;
-                    self.write(host, f, p.root, &offs, Value::Int(v), false, &p.name)?;
-                }
+                let range = CounterRange {
+                    from: a,
+                    to: b,
+                    step: *step,
+                };
+                return self.for_loop(host, f, p, range, body);
             }
-            S::Loop(body) => {
-                // A submit program's cycle loop (the started routine's own LOOP) is
-                // bounded when a cycle count is set.
-                let limit = self.opts.submit_cycles.filter(|_| self.depth == 1);
-                let mut cycles = 0u64;
-                loop {
-                    if limit.is_some_and(|n| cycles >= n) {
-                        return Ok(Flow::Next);
-                    }
-                    cycles += 1;
-                    match self.block(host, f, body)? {
-                        Flow::Next => {}
-                        Flow::Exit => return Ok(Flow::Next),
-                        r => return Ok(r),
-                    }
-                }
-            }
-            S::While(c, body) => {
-                while truth(&self.eval_expr(host, f, c)?, "WHILE condition")? {
-                    match self.block(host, f, body)? {
-                        Flow::Next => {}
-                        Flow::Exit => return Ok(Flow::Next),
-                        r => return Ok(r),
-                    }
-                }
-            }
-            S::Repeat(body, c) => loop {
-                match self.block(host, f, body)? {
-                    Flow::Next => {}
-                    Flow::Exit => return Ok(Flow::Next),
-                    r => return Ok(r),
-                }
-                if truth(&self.eval_expr(host, f, c)?, "UNTIL condition")? {
-                    break;
-                }
-            },
+            S::Loop(body) => return self.loop_stmt(host, f, body),
+            S::While(c, body) => return self.while_stmt(host, f, c, body),
+            S::Repeat(body, c) => return self.repeat_stmt(host, f, body, c),
             S::Exit => return Ok(Flow::Exit),
-            S::WaitFor(c) => {
-                let start = host.now();
-                let mut idles = 0u64;
-                while !truth(&self.eval_expr(host, f, c)?, "WAIT FOR condition")? {
-                    if !self.interrupts.is_empty() && !self.in_interrupt {
-                        self.poll_interrupts(host)?;
-                    }
-                    let waited = host.now() - start;
-                    if waited > self.opts.wait_limit_s || idles >= self.opts.wait_limit_idles {
-                        return rt(format!(
-                            "WAIT FOR still false after {waited:.3} s ({idles} idle steps)"
-                        ));
-                    }
-                    host.idle()
-                        .map_err(|e| Fault::Msg(ErrorKind::Host, e.message))?;
-                    idles += 1;
-                }
-            }
+            S::WaitFor(c) => self.wait_for(host, f, c)?,
             S::WaitSec(e) => {
                 let t = num(&self.eval_expr(host, f, e)?)?;
                 if t < 0.0 || !t.is_finite() {
@@ -620,57 +705,213 @@ impl<'p> Interpreter<'p> {
             S::Block(body) => return self.block(host, f, body),
             S::InterruptDecl(n, c, r, args) => {
                 let number = int(&self.eval_expr(host, f, n)?)?;
-                if !(1..=128).contains(&number) {
-                    return rt(format!("interrupt number {number} outside 1..128"));
-                }
                 let location = Location {
                     file: f.file.clone(),
                     line: st.line,
                 };
-                self.interrupts.retain(|i| i.number != number);
-                self.interrupts.push(Interrupt {
-                    number,
-                    cond: c,
-                    routine: *r,
-                    args,
-                    on: false,
-                    last: false,
-                    location,
-                    level: self.depth,
-                });
+                self.declare_interrupt(number, c, *r, args, location)?;
             }
-            S::InterruptCtl(what, n) => {
-                let n = match n {
-                    Some(e) => Some(int(&self.eval_expr(host, f, e)?)?),
-                    None => None,
-                };
-                let on = matches!(what.as_str(), "ON" | "ENABLE");
-                let mut found = false;
-                for k in 0..self.interrupts.len() {
-                    if n.is_some_and(|n| self.interrupts[k].number != n) {
-                        continue;
-                    }
-                    found = true;
-                    if on && !self.interrupts[k].on {
-                        let cond = self.interrupts[k].cond;
-                        let mut g = Frame {
-                            locals: vec![],
-                            file: f.file.clone(),
-                        };
-                        self.interrupts[k].last =
-                            truth(&self.eval_expr(host, &mut g, cond)?, "interrupt condition")?;
-                    }
-                    self.interrupts[k].on = on;
-                }
-                if let (false, Some(n)) = (found, n) {
-                    return rt(format!(
-                        "INTERRUPT {what} {n}: interrupt {n} is not declared"
-                    ));
-                }
-            }
+            S::InterruptCtl(what, n) => self.interrupt_ctl(host, f, what, n.as_ref())?,
             _ => return self.stmt_control(st),
         }
         Ok(Flow::Next)
+    }
+
+    /// `SWITCH`: run the body of the first `CASE` listing the value, else the `DEFAULT`.
+    fn switch_stmt(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        e: &Expr,
+        cases: &'p [(Vec<Value>, Vec<ir::Stmt>)],
+        default: &'p [ir::Stmt],
+    ) -> R<Flow> {
+        let v = self.eval_expr(host, f, e)?;
+        if v == Value::Unset {
+            return rt("SWITCH value is invalid (never assigned)");
+        }
+        let body = cases
+            .iter()
+            .find(|(vs, _)| vs.contains(&v))
+            .map(|(_, b)| b.as_slice())
+            .unwrap_or(default);
+        self.block(host, f, body)
+    }
+
+    /// `FOR`: run `body` for each counter value of `range`, the counter read back after
+    /// each pass (the body may change it).
+    fn for_loop(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        p: &ir::Place,
+        range: CounterRange,
+        body: &'p [ir::Stmt],
+    ) -> R<Flow> {
+        let (a, b) = (range.from, range.to);
+        let mut i = i64::from(a);
+        let step = i64::from(range.step);
+        while (step > 0 && i <= i64::from(b)) || (step < 0 && i >= i64::from(b)) {
+            let offs = self.offsets(host, f, &p.steps)?;
+            self.write(host, f, p.root, &offs, Value::Int(i as i32), false, &p.name)?;
+            match self.block(host, f, body)? {
+                Flow::Next => {}
+                Flow::Exit => return Ok(Flow::Next),
+                r => return Ok(r),
+            }
+            let offs = self.offsets(host, f, &p.steps)?;
+            i = i64::from(int(&self.read_raw(host, f, p.root, &offs, &p.name)?)?) + step;
+        }
+        // The counter holds the first value that failed the test, as on the controller.
+        if let Ok(v) = i32::try_from(i) {
+            let offs = self.offsets(host, f, &p.steps)?;
+            self.write(host, f, p.root, &offs, Value::Int(v), false, &p.name)?;
+        }
+        Ok(Flow::Next)
+    }
+
+    /// `LOOP`: run `body` until `EXIT` (or the submit cycle count).
+    fn loop_stmt(&mut self, host: &mut dyn Host, f: &mut Frame, body: &'p [ir::Stmt]) -> R<Flow> {
+        // A submit program's cycle loop (the started routine's own LOOP) is
+        // bounded when a cycle count is set.
+        let limit = self.opts.submit_cycles.filter(|_| self.depth == 1);
+        let mut cycles = 0u64;
+        loop {
+            if limit.is_some_and(|n| cycles >= n) {
+                return Ok(Flow::Next);
+            }
+            cycles += 1;
+            match self.block(host, f, body)? {
+                Flow::Next => {}
+                Flow::Exit => return Ok(Flow::Next),
+                r => return Ok(r),
+            }
+        }
+    }
+
+    /// `WHILE`: run `body` while `c` holds.
+    fn while_stmt(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        c: &Expr,
+        body: &'p [ir::Stmt],
+    ) -> R<Flow> {
+        while truth(&self.eval_expr(host, f, c)?, "WHILE condition")? {
+            match self.block(host, f, body)? {
+                Flow::Next => {}
+                Flow::Exit => return Ok(Flow::Next),
+                r => return Ok(r),
+            }
+        }
+        Ok(Flow::Next)
+    }
+
+    /// `REPEAT`: run `body` until `c` holds after it.
+    fn repeat_stmt(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        body: &'p [ir::Stmt],
+        c: &Expr,
+    ) -> R<Flow> {
+        loop {
+            match self.block(host, f, body)? {
+                Flow::Next => {}
+                Flow::Exit => return Ok(Flow::Next),
+                r => return Ok(r),
+            }
+            if truth(&self.eval_expr(host, f, c)?, "UNTIL condition")? {
+                break;
+            }
+        }
+        Ok(Flow::Next)
+    }
+
+    /// `WAIT FOR`: idle the host until `c` holds, polling interrupts, within the wait limits.
+    fn wait_for(&mut self, host: &mut dyn Host, f: &mut Frame, c: &Expr) -> R<()> {
+        let start = host.now();
+        let mut idles = 0u64;
+        while !truth(&self.eval_expr(host, f, c)?, "WAIT FOR condition")? {
+            if !self.interrupts.is_empty() && !self.in_interrupt {
+                self.poll_interrupts(host)?;
+            }
+            let waited = host.now() - start;
+            if waited > self.opts.wait_limit_s || idles >= self.opts.wait_limit_idles {
+                return rt(format!(
+                    "WAIT FOR still false after {waited:.3} s ({idles} idle steps)"
+                ));
+            }
+            host.idle()
+                .map_err(|e| Fault::Msg(ErrorKind::Host, e.message))?;
+            idles += 1;
+        }
+        Ok(())
+    }
+
+    /// `INTERRUPT DECL`: (re)declare interrupt `number` (off) at the current routine level.
+    fn declare_interrupt(
+        &mut self,
+        number: i32,
+        cond: &'p Expr,
+        routine: usize,
+        args: &'p [Arg],
+        location: Location,
+    ) -> R<()> {
+        if !(1..=128).contains(&number) {
+            return rt(format!("interrupt number {number} outside 1..128"));
+        }
+        self.interrupts.retain(|i| i.number != number);
+        self.interrupts.push(Interrupt {
+            number,
+            cond,
+            routine,
+            args,
+            on: false,
+            last: false,
+            location,
+            level: self.depth,
+        });
+        Ok(())
+    }
+
+    /// `INTERRUPT ON|OFF|ENABLE|DISABLE [n]`: switch interrupt `n` (or all); switching one
+    /// on samples its condition, so only a later rising edge fires it.
+    fn interrupt_ctl(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        what: &str,
+        n: Option<&Expr>,
+    ) -> R<()> {
+        let n = match n {
+            Some(e) => Some(int(&self.eval_expr(host, f, e)?)?),
+            None => None,
+        };
+        let on = matches!(what, "ON" | "ENABLE");
+        let mut found = false;
+        for k in 0..self.interrupts.len() {
+            if n.is_some_and(|n| self.interrupts[k].number != n) {
+                continue;
+            }
+            found = true;
+            if on && !self.interrupts[k].on {
+                let cond = self.interrupts[k].cond;
+                let mut g = Frame {
+                    locals: vec![],
+                    file: f.file.clone(),
+                };
+                self.interrupts[k].last =
+                    truth(&self.eval_expr(host, &mut g, cond)?, "interrupt condition")?;
+            }
+            self.interrupts[k].on = on;
+        }
+        if let (false, Some(n)) = (found, n) {
+            return rt(format!(
+                "INTERRUPT {what} {n}: interrupt {n} is not declared"
+            ));
+        }
+        Ok(())
     }
 
     /// Jumps, BRAKE, RESUME, TRIGGER, ON_ERROR_PROCEED and statements that only stop.
@@ -1058,58 +1299,33 @@ impl<'p> Interpreter<'p> {
         Ok(out)
     }
 
+    /// `BAS(cmd, v)`: set the motion parameters, tool and base as KUKA's BAS.SRC does.
     fn bas(&mut self, cmd: Bas, v: Option<f64>) -> R<()> {
         let s = self.prog.sys;
         let val = v.unwrap_or(0.0);
-        let set_axis = |g: &mut Vec<Value>, slot: usize, x: f64| -> R<()> {
-            let xi = x.round();
-            if !(0.0..=100.0).contains(&xi) {
-                return rt(format!("BAS: {x} % outside 0..100"));
-            }
-            if let Value::Array(a) = &mut g[slot] {
-                a.iter_mut().for_each(|e| *e = Value::Int(xi as i32));
-            }
-            Ok(())
-        };
-        let set_field = |g: &mut Vec<Value>, slot: usize, i: usize, x: Value| {
-            if let Value::Struct(fs) = &mut g[slot] {
-                fs[i] = x;
-            }
-        };
-        let read = |g: &Vec<Value>, slot: usize, i: usize, what: &str| -> R<f64> {
-            match g[slot].field(i) {
-                Some(v) => num(v).map_err(|_| {
-                    Fault::Msg(
-                        ErrorKind::Runtime,
-                        format!("BAS: {what} is invalid (never assigned)"),
-                    )
-                }),
-                None => rt(format!("BAS: {what} missing")),
-            }
-        };
         match cmd {
             Bas::InitMov => {
-                set_axis(&mut self.globals, s.vel_axis, 100.0)?;
-                set_axis(&mut self.globals, s.acc_axis, 100.0)?;
-                set_field(&mut self.globals, s.vel, 0, Value::Real(2.0));
-                set_field(&mut self.globals, s.vel, 1, Value::Real(200.0));
-                set_field(&mut self.globals, s.vel, 2, Value::Real(200.0));
-                set_field(&mut self.globals, s.acc, 0, Value::Real(2.3));
-                set_field(&mut self.globals, s.acc, 1, Value::Real(100.0));
-                set_field(&mut self.globals, s.acc, 2, Value::Real(100.0));
+                bas_set_axis(&mut self.globals, s.vel_axis, 100.0)?;
+                bas_set_axis(&mut self.globals, s.acc_axis, 100.0)?;
+                bas_set_field(&mut self.globals, s.vel, 0, Value::Real(2.0));
+                bas_set_field(&mut self.globals, s.vel, 1, Value::Real(200.0));
+                bas_set_field(&mut self.globals, s.vel, 2, Value::Real(200.0));
+                bas_set_field(&mut self.globals, s.acc, 0, Value::Real(2.3));
+                bas_set_field(&mut self.globals, s.acc, 1, Value::Real(100.0));
+                bas_set_field(&mut self.globals, s.acc, 2, Value::Real(100.0));
             }
-            Bas::VelPtp => set_axis(&mut self.globals, s.vel_axis, val)?,
-            Bas::AccPtp => set_axis(&mut self.globals, s.acc_axis, val)?,
-            Bas::VelCp => set_field(&mut self.globals, s.vel, 0, Value::Real(val)),
-            Bas::AccCp => set_field(&mut self.globals, s.acc, 0, Value::Real(val)),
+            Bas::VelPtp => bas_set_axis(&mut self.globals, s.vel_axis, val)?,
+            Bas::AccPtp => bas_set_axis(&mut self.globals, s.acc_axis, val)?,
+            Bas::VelCp => bas_set_field(&mut self.globals, s.vel, 0, Value::Real(val)),
+            Bas::AccCp => bas_set_field(&mut self.globals, s.acc, 0, Value::Real(val)),
             Bas::Tool | Bas::Base => {
                 let n = val.round();
                 let tool = cmd == Bas::Tool;
                 self.select_frame(tool, n)?;
             }
             Bas::Frames => {
-                let t = read(&self.globals, s.fdat_act, 0, "FDAT_ACT.TOOL_NO")?;
-                let b = read(&self.globals, s.fdat_act, 1, "FDAT_ACT.BASE_NO")?;
+                let t = bas_read(&self.globals, s.fdat_act, 0, "FDAT_ACT.TOOL_NO")?;
+                let b = bas_read(&self.globals, s.fdat_act, 1, "FDAT_ACT.BASE_NO")?;
                 self.select_frame(true, t)?;
                 self.select_frame(false, b)?;
                 if let Some(ipo) = self.globals[s.fdat_act].field(2).cloned()
@@ -1118,68 +1334,80 @@ impl<'p> Interpreter<'p> {
                     self.globals[s.ipo_mode] = ipo;
                 }
             }
-            Bas::PtpDat | Bas::PtpParams => {
-                // Components by name: a controller's `$config.dat` defines PDAT/LDAT for
-                // its KSS version (KSS 8.x PDAT and LDAT have no VEL: the velocity is
-                // BAS's argument).
-                let pdat = |f: &str| self.prog.types.struct_field("PDAT", f);
-                let (vel_i, acc_i, apo_i) = (pdat("VEL"), pdat("ACC"), pdat("APO_DIST"));
-                let vel = match vel_i {
-                    Some(i) if self.globals[s.pdat_act].field(i) != Some(&Value::Unset) => {
-                        read(&self.globals, s.pdat_act, i, "PDAT_ACT.VEL")?
-                    }
-                    _ => 100.0,
-                };
-                let acc = read(
-                    &self.globals,
-                    s.pdat_act,
-                    acc_i.unwrap_or(usize::MAX),
-                    "PDAT_ACT.ACC",
-                )?;
-                let apo = read(
-                    &self.globals,
-                    s.pdat_act,
-                    apo_i.unwrap_or(usize::MAX),
-                    "PDAT_ACT.APO_DIST",
-                )?;
-                let scale = if cmd == Bas::PtpParams {
-                    val / 100.0
-                } else {
-                    1.0
-                };
-                set_axis(&mut self.globals, s.vel_axis, vel * scale)?;
-                set_axis(&mut self.globals, s.acc_axis, acc)?;
-                set_field(&mut self.globals, s.apo, 1, Value::Real(apo));
-            }
-            Bas::CpDat | Bas::CpParams => {
-                let ldat = |f: &str| self.prog.types.struct_field("LDAT", f);
-                let (vel_i, acc_i, apo_i) = (ldat("VEL"), ldat("ACC"), ldat("APO_DIST"));
-                let vel = match vel_i {
-                    Some(i) if self.globals[s.ldat_act].field(i) != Some(&Value::Unset) => {
-                        Some(read(&self.globals, s.ldat_act, i, "LDAT_ACT.VEL")?)
-                    }
-                    _ => None,
-                };
-                let apo = read(
-                    &self.globals,
-                    s.ldat_act,
-                    apo_i.unwrap_or(usize::MAX),
-                    "LDAT_ACT.APO_DIST",
-                )?;
-                let acc = read(
-                    &self.globals,
-                    s.ldat_act,
-                    acc_i.unwrap_or(usize::MAX),
-                    "LDAT_ACT.ACC",
-                )?;
-                let v = if cmd == Bas::CpParams { Some(val) } else { vel };
-                if let Some(v) = v {
-                    set_field(&mut self.globals, s.vel, 0, Value::Real(v));
-                }
-                set_field(&mut self.globals, s.acc, 0, Value::Real(2.3 * acc / 100.0));
-                set_field(&mut self.globals, s.apo, 2, Value::Real(apo));
-            }
+            Bas::PtpDat | Bas::PtpParams => self.bas_ptp_dat(cmd, val)?,
+            Bas::CpDat | Bas::CpParams => self.bas_cp_dat(cmd, val)?,
         }
+        Ok(())
+    }
+
+    /// `BAS(#PTP_DAT)`/`BAS(#PTP_PARAMS, v)`: PTP velocity, acceleration and approximation
+    /// from `PDAT_ACT` (`v` % of the velocity for `#PTP_PARAMS`).
+    fn bas_ptp_dat(&mut self, cmd: Bas, val: f64) -> R<()> {
+        let s = self.prog.sys;
+        // Components by name: a controller's `$config.dat` defines PDAT/LDAT for
+        // its KSS version (KSS 8.x PDAT and LDAT have no VEL: the velocity is
+        // BAS's argument).
+        let pdat = |f: &str| self.prog.types.struct_field("PDAT", f);
+        let (vel_i, acc_i, apo_i) = (pdat("VEL"), pdat("ACC"), pdat("APO_DIST"));
+        let vel = match vel_i {
+            Some(i) if self.globals[s.pdat_act].field(i) != Some(&Value::Unset) => {
+                bas_read(&self.globals, s.pdat_act, i, "PDAT_ACT.VEL")?
+            }
+            _ => 100.0,
+        };
+        let acc = bas_read(
+            &self.globals,
+            s.pdat_act,
+            acc_i.unwrap_or(usize::MAX),
+            "PDAT_ACT.ACC",
+        )?;
+        let apo = bas_read(
+            &self.globals,
+            s.pdat_act,
+            apo_i.unwrap_or(usize::MAX),
+            "PDAT_ACT.APO_DIST",
+        )?;
+        let scale = if cmd == Bas::PtpParams {
+            val / 100.0
+        } else {
+            1.0
+        };
+        bas_set_axis(&mut self.globals, s.vel_axis, vel * scale)?;
+        bas_set_axis(&mut self.globals, s.acc_axis, acc)?;
+        bas_set_field(&mut self.globals, s.apo, 1, Value::Real(apo));
+        Ok(())
+    }
+
+    /// `BAS(#CP_DAT)`/`BAS(#CP_PARAMS, v)`: path velocity, acceleration and approximation
+    /// from `LDAT_ACT` (velocity `v` for `#CP_PARAMS`).
+    fn bas_cp_dat(&mut self, cmd: Bas, val: f64) -> R<()> {
+        let s = self.prog.sys;
+        let ldat = |f: &str| self.prog.types.struct_field("LDAT", f);
+        let (vel_i, acc_i, apo_i) = (ldat("VEL"), ldat("ACC"), ldat("APO_DIST"));
+        let vel = match vel_i {
+            Some(i) if self.globals[s.ldat_act].field(i) != Some(&Value::Unset) => {
+                Some(bas_read(&self.globals, s.ldat_act, i, "LDAT_ACT.VEL")?)
+            }
+            _ => None,
+        };
+        let apo = bas_read(
+            &self.globals,
+            s.ldat_act,
+            apo_i.unwrap_or(usize::MAX),
+            "LDAT_ACT.APO_DIST",
+        )?;
+        let acc = bas_read(
+            &self.globals,
+            s.ldat_act,
+            acc_i.unwrap_or(usize::MAX),
+            "LDAT_ACT.ACC",
+        )?;
+        let v = if cmd == Bas::CpParams { Some(val) } else { vel };
+        if let Some(v) = v {
+            bas_set_field(&mut self.globals, s.vel, 0, Value::Real(v));
+        }
+        bas_set_field(&mut self.globals, s.acc, 0, Value::Real(2.3 * acc / 100.0));
+        bas_set_field(&mut self.globals, s.apo, 2, Value::Real(apo));
         Ok(())
     }
 
@@ -1562,27 +1790,36 @@ impl<'p> Interpreter<'p> {
                 None => Value::Unset,
             },
             Expr::Builtin(b, args) => self.builtin(host, f, *b, args)?,
-            Expr::External(name, args) => {
-                let (mut vals, outs) = self.eval_args(host, f, args)?;
-                let res = match host.call(name, &mut vals) {
-                    None => {
-                        return Err(Fault::Msg(
-                            ErrorKind::Host,
-                            format!("`{name}` is not available on this controller"),
-                        ));
-                    }
-                    Some(Err(e)) => {
-                        return Err(Fault::Msg(
-                            ErrorKind::Host,
-                            format!("{name}: {}", e.message),
-                        ));
-                    }
-                    Some(Ok(v)) => v,
-                };
-                self.write_back(host, f, &mut vals, outs)?;
-                res
-            }
+            Expr::External(name, args) => self.external(host, f, name, args)?,
         })
+    }
+
+    /// Call the host's external function `name` and write its OUT arguments back.
+    fn external(
+        &mut self,
+        host: &mut dyn Host,
+        f: &mut Frame,
+        name: &str,
+        args: &[Arg],
+    ) -> R<Value> {
+        let (mut vals, outs) = self.eval_args(host, f, args)?;
+        let res = match host.call(name, &mut vals) {
+            None => {
+                return Err(Fault::Msg(
+                    ErrorKind::Host,
+                    format!("`{name}` is not available on this controller"),
+                ));
+            }
+            Some(Err(e)) => {
+                return Err(Fault::Msg(
+                    ErrorKind::Host,
+                    format!("{name}: {}", e.message),
+                ));
+            }
+            Some(Ok(v)) => v,
+        };
+        self.write_back(host, f, &mut vals, outs)?;
+        Ok(res)
     }
 
     fn builtin(
@@ -1598,116 +1835,31 @@ impl<'p> Interpreter<'p> {
             _ => {}
         }
         let (mut vals, outs) = self.eval_args(host, f, args)?;
-        let real = |v: &Value| num(v);
-        let domain = |x: f64, what: &str| -> R<f64> {
-            if x.is_finite() {
-                Ok(x)
-            } else {
-                rt(format!("{what}: argument out of range"))
-            }
-        };
-        let text = |v: &Value| {
-            v.text()
-                .ok_or_else(|| Fault::Msg(ErrorKind::Runtime, "not a string".into()))
-        };
-        let cap = |v: &Value| match v {
-            Value::Array(a) => a.len(),
-            _ => 0,
-        };
         let result = match b {
-            Builtin::Abs => match &vals[0] {
-                Value::Int(i) => Value::Int(
-                    i.checked_abs()
-                        .ok_or_else(|| Fault::Msg(ErrorKind::Runtime, "INT overflow".into()))?,
-                ),
-                v => Value::Real(real(v)?.abs()),
-            },
-            Builtin::Sqrt => Value::Real(domain(real(&vals[0])?.sqrt(), "SQRT")?),
-            Builtin::Sin => Value::Real(real(&vals[0])?.to_radians().sin()),
-            Builtin::Cos => Value::Real(real(&vals[0])?.to_radians().cos()),
-            Builtin::Tan => Value::Real(domain(real(&vals[0])?.to_radians().tan(), "TAN")?),
-            Builtin::Asin => Value::Real(domain(real(&vals[0])?.asin(), "ASIN")?.to_degrees()),
-            Builtin::Acos => Value::Real(domain(real(&vals[0])?.acos(), "ACOS")?.to_degrees()),
-            Builtin::Atan2 => Value::Real(real(&vals[0])?.atan2(real(&vals[1])?).to_degrees()),
-            Builtin::InvPos => {
-                let k = to_kuka(&vals[0], "INV_POS argument")?;
-                let inv = Kuka::from_transform(&k.to_transform().inverse());
-                let mut v = vals[0].clone();
-                if let Value::Struct(fs) = &mut v {
-                    for (slot, x) in fs.iter_mut().zip(inv.to_array()) {
-                        *slot = Value::Real(x);
-                    }
-                }
-                v
-            }
-            Builtin::StrLen => Value::Int(text(&vals[0])?.len() as i32),
-            Builtin::StrClear => {
-                let ok = vals[0].set_text("");
-                Value::Bool(ok)
-            }
-            Builtin::StrCopy => {
-                let s = text(&vals[1])?;
-                let ok = s.len() <= cap(&vals[0]) && vals[0].set_text(&s);
-                Value::Bool(ok)
-            }
-            Builtin::StrAdd => {
-                let mut s = text(&vals[0])?;
-                s.push_str(&text(&vals[1])?);
-                if s.len() <= cap(&vals[0]) && vals[0].set_text(&s) {
-                    Value::Int(s.len() as i32)
-                } else {
-                    Value::Int(0)
-                }
-            }
-            Builtin::StrComp => {
-                let a = text(&vals[0])?;
-                let c = text(&vals[1])?;
-                let case_sensitive = match &vals[2] {
-                    Value::Enum(e) => e.as_ref() == "CASE_SENS",
-                    _ => return rt("StrComp: case mode is invalid (never assigned)"),
-                };
-                Value::Bool(if case_sensitive {
-                    a == c
-                } else {
-                    a.eq_ignore_ascii_case(&c)
-                })
-            }
+            Builtin::Abs
+            | Builtin::Sqrt
+            | Builtin::Sin
+            | Builtin::Cos
+            | Builtin::Tan
+            | Builtin::Asin
+            | Builtin::Acos
+            | Builtin::Atan2
+            | Builtin::InvPos => math_builtin(b, &vals)?,
+            Builtin::StrLen
+            | Builtin::StrClear
+            | Builtin::StrCopy
+            | Builtin::StrAdd
+            | Builtin::StrComp
+            | Builtin::StrDeclLen
+            | Builtin::StrToInt
+            | Builtin::StrToReal
+            | Builtin::StrToBool => string_builtin(b, &mut vals)?,
             Builtin::StrFind
             | Builtin::SetCdParams
             | Builtin::SWrite
             | Builtin::CWrite
             | Builtin::SRead => self.text_builtin(b, &mut vals)?,
             Builtin::SetKrlMsg => self.set_krlmsg(&vals)?,
-            // The declared length (a string literal: its length).
-            Builtin::StrDeclLen => Value::Int(match &vals[0] {
-                Value::Array(a) => a.len() as i32,
-                v => text(v)?.len() as i32,
-            }),
-            Builtin::StrToInt | Builtin::StrToReal | Builtin::StrToBool => {
-                // Converted, or FALSE with the variable left as it was.
-                let t = text(&vals[0])?;
-                let t = t.trim();
-                let v = match b {
-                    Builtin::StrToInt => t.parse::<i32>().ok().map(Value::Int),
-                    Builtin::StrToReal => t
-                        .parse::<f64>()
-                        .ok()
-                        .filter(|x| x.is_finite())
-                        .map(Value::Real),
-                    _ => match t.to_ascii_uppercase().as_str() {
-                        "TRUE" => Some(Value::Bool(true)),
-                        "FALSE" => Some(Value::Bool(false)),
-                        _ => None,
-                    },
-                };
-                match v {
-                    Some(v) => {
-                        vals[1] = v;
-                        Value::Bool(true)
-                    }
-                    None => Value::Bool(false),
-                }
-            }
             Builtin::ClearKrlMsg => {
                 let h = int(&vals[0])?;
                 let before = self.messages.len();
@@ -1719,61 +1871,70 @@ impl<'p> Interpreter<'p> {
                 Value::Bool(self.messages.iter().any(|m| m.handle == h))
             }
             Builtin::VarState | Builtin::Pulse => return rt("internal error: built-in dispatch"),
-            Builtin::Inverse => {
-                let k = to_kuka(&vals[0], "INVERSE target")?;
-                let start = axes_of(&vals[1], "INVERSE start axes")?;
-                let s = self.prog.sys;
-                let base = self.global_frame(s.base, "$BASE")?;
-                let tool = self.global_frame(s.tool, "$TOOL")?;
-                let flange = base * k.to_transform() * tool.inverse();
-                match host.inverse(
-                    &flange,
-                    opt_u8(vals[0].field(6)),
-                    opt_u8(vals[0].field(7)),
-                    &start,
-                ) {
-                    Ok(a) => {
-                        vals[2] = Value::Int(0);
-                        Value::Struct(a.a.iter().chain(&a.e).map(|x| Value::Real(*x)).collect())
-                    }
-                    Err(_) => {
-                        vals[2] = Value::Int(-1);
-                        Value::Struct(
-                            start
-                                .a
-                                .iter()
-                                .chain(&start.e)
-                                .map(|x| Value::Real(*x))
-                                .collect(),
-                        )
-                    }
-                }
-            }
-            Builtin::Forward => {
-                let ax = axes_of(&vals[0], "FORWARD axes")?;
-                let s = self.prog.sys;
-                let base = self.global_frame(s.base, "$BASE")?;
-                let tool = self.global_frame(s.tool, "$TOOL")?;
-                match host.forward(&ax) {
-                    Ok(fl) => {
-                        vals[1] = Value::Int(0);
-                        let k = Kuka::from_transform(&(base.inverse() * fl.pose * tool));
-                        let mut f: Vec<Value> =
-                            k.to_array().iter().map(|x| Value::Real(*x)).collect();
-                        f.push(Value::Int(i32::from(fl.status)));
-                        f.push(Value::Int(i32::from(fl.turn)));
-                        f.extend(ax.e.iter().map(|x| Value::Real(*x)));
-                        Value::Struct(f.into_boxed_slice())
-                    }
-                    Err(_) => {
-                        vals[1] = Value::Int(-1);
-                        Value::frame(&Kuka::default())
-                    }
-                }
-            }
+            Builtin::Inverse => self.inverse_builtin(host, &mut vals)?,
+            Builtin::Forward => self.forward_builtin(host, &mut vals)?,
         };
         self.write_back(host, f, &mut vals, outs)?;
         Ok(result)
+    }
+
+    /// `INVERSE(pos, start, status)`: the axes reaching `pos` in `$BASE`/`$TOOL` from
+    /// `start` (status 0), or `start` (status -1) when the host finds none.
+    fn inverse_builtin(&mut self, host: &mut dyn Host, vals: &mut [Value]) -> R<Value> {
+        let k = to_kuka(&vals[0], "INVERSE target")?;
+        let start = axes_of(&vals[1], "INVERSE start axes")?;
+        let s = self.prog.sys;
+        let base = self.global_frame(s.base, "$BASE")?;
+        let tool = self.global_frame(s.tool, "$TOOL")?;
+        let flange = base * k.to_transform() * tool.inverse();
+        Ok(
+            match host.inverse(
+                &flange,
+                opt_u8(vals[0].field(6)),
+                opt_u8(vals[0].field(7)),
+                &start,
+            ) {
+                Ok(a) => {
+                    vals[2] = Value::Int(0);
+                    Value::Struct(a.a.iter().chain(&a.e).map(|x| Value::Real(*x)).collect())
+                }
+                Err(_) => {
+                    vals[2] = Value::Int(-1);
+                    Value::Struct(
+                        start
+                            .a
+                            .iter()
+                            .chain(&start.e)
+                            .map(|x| Value::Real(*x))
+                            .collect(),
+                    )
+                }
+            },
+        )
+    }
+
+    /// `FORWARD(axes, status)`: the position of `axes` in `$BASE`/`$TOOL` (status 0), or
+    /// `$NULLFRAME` (status -1) when the host refuses the axes.
+    fn forward_builtin(&mut self, host: &mut dyn Host, vals: &mut [Value]) -> R<Value> {
+        let ax = axes_of(&vals[0], "FORWARD axes")?;
+        let s = self.prog.sys;
+        let base = self.global_frame(s.base, "$BASE")?;
+        let tool = self.global_frame(s.tool, "$TOOL")?;
+        Ok(match host.forward(&ax) {
+            Ok(fl) => {
+                vals[1] = Value::Int(0);
+                let k = Kuka::from_transform(&(base.inverse() * fl.pose * tool));
+                let mut f: Vec<Value> = k.to_array().iter().map(|x| Value::Real(*x)).collect();
+                f.push(Value::Int(i32::from(fl.status)));
+                f.push(Value::Int(i32::from(fl.turn)));
+                f.extend(ax.e.iter().map(|x| Value::Real(*x)));
+                Value::Struct(f.into_boxed_slice())
+            }
+            Err(_) => {
+                vals[1] = Value::Int(-1);
+                Value::frame(&Kuka::default())
+            }
+        })
     }
 
     /// StrFind, SET_CD_PARAMS and the formatted I/O built-ins on their argument values
