@@ -133,19 +133,6 @@ fn parse_xml(s: &str) -> Result<Node, String> {
     let mut i = 0;
     let mut stack: Vec<Node> = vec![];
     let mut root = None;
-    let name_end = |i: usize| {
-        let mut j = i;
-        while j < b.len() && !matches!(b[j], b' ' | b'\t' | b'\r' | b'\n' | b'/' | b'>' | b'=') {
-            j += 1;
-        }
-        j
-    };
-    let skip_ws = |mut i: usize| {
-        while i < b.len() && matches!(b[i], b' ' | b'\t' | b'\r' | b'\n') {
-            i += 1;
-        }
-        i
-    };
     while i < b.len() {
         if b[i] != b'<' {
             let j = s[i..].find('<').map_or(b.len(), |k| i + k);
@@ -167,9 +154,9 @@ fn parse_xml(s: &str) -> Result<Node, String> {
             continue;
         }
         if s[i..].starts_with("</") {
-            let j = name_end(i + 2);
+            let j = name_end(b, i + 2);
             let name = &s[i + 2..j];
-            let k = skip_ws(j);
+            let k = skip_ws(b, j);
             if b.get(k) != Some(&b'>') {
                 return Err(format!("bad end tag </{name}"));
             }
@@ -187,7 +174,7 @@ fn parse_xml(s: &str) -> Result<Node, String> {
         if root.is_some() {
             return Err("content after the root element".into());
         }
-        let j = name_end(i + 1);
+        let j = name_end(b, i + 1);
         let mut node = Node {
             name: s[i + 1..j].to_string(),
             ..Node::default()
@@ -197,7 +184,7 @@ fn parse_xml(s: &str) -> Result<Node, String> {
         }
         i = j;
         loop {
-            i = skip_ws(i);
+            i = skip_ws(b, i);
             match b.get(i) {
                 Some(b'>') => {
                     stack.push(node);
@@ -212,22 +199,7 @@ fn parse_xml(s: &str) -> Result<Node, String> {
                     i += 2;
                     break;
                 }
-                Some(_) => {
-                    let k = name_end(i);
-                    let key = s[i..k].to_string();
-                    let e = skip_ws(k);
-                    if b.get(e) != Some(&b'=') || key.is_empty() {
-                        return Err(format!("attribute `{key}` without a value"));
-                    }
-                    let q = skip_ws(e + 1);
-                    let quote = match b.get(q) {
-                        Some(c @ (b'"' | b'\'')) => *c as char,
-                        _ => return Err(format!("attribute `{key}` not quoted")),
-                    };
-                    let close = s[q + 1..].find(quote).ok_or("unterminated attribute")? + q + 1;
-                    node.attrs.push((key, unescape(&s[q + 1..close])?));
-                    i = close + 1;
-                }
+                Some(_) => i = attribute(s, i, &mut node)?,
                 None => return Err("document ends inside a tag".into()),
             }
         }
@@ -236,6 +208,42 @@ fn parse_xml(s: &str) -> Result<Node, String> {
         return Err("document ends inside an element".into());
     }
     root.ok_or_else(|| "no root element".into())
+}
+
+/// The end of the XML name starting at `b[i]`.
+fn name_end(b: &[u8], i: usize) -> usize {
+    let mut j = i;
+    while j < b.len() && !matches!(b[j], b' ' | b'\t' | b'\r' | b'\n' | b'/' | b'>' | b'=') {
+        j += 1;
+    }
+    j
+}
+
+/// The first position from `i` on that is not XML white space.
+fn skip_ws(b: &[u8], mut i: usize) -> usize {
+    while i < b.len() && matches!(b[i], b' ' | b'\t' | b'\r' | b'\n') {
+        i += 1;
+    }
+    i
+}
+
+/// Read the attribute `key="value"` starting at `s[i]` into `node`; the position after it.
+fn attribute(s: &str, i: usize, node: &mut Node) -> Result<usize, String> {
+    let b = s.as_bytes();
+    let k = name_end(b, i);
+    let key = s[i..k].to_string();
+    let e = skip_ws(b, k);
+    if b.get(e) != Some(&b'=') || key.is_empty() {
+        return Err(format!("attribute `{key}` without a value"));
+    }
+    let q = skip_ws(b, e + 1);
+    let quote = match b.get(q) {
+        Some(c @ (b'"' | b'\'')) => *c as char,
+        _ => return Err(format!("attribute `{key}` not quoted")),
+    };
+    let close = s[q + 1..].find(quote).ok_or("unterminated attribute")? + q + 1;
+    node.attrs.push((key, unescape(&s[q + 1..close])?));
+    Ok(close + 1)
 }
 
 fn status(buff: i32, read: i32, msg_no: i32, connected: bool, counter: i32) -> Value {
@@ -249,6 +257,12 @@ fn status(buff: i32, read: i32, msg_no: i32, connected: bool, counter: i32) -> V
         ]
         .into_boxed_slice(),
     )
+}
+
+/// The tag argument (the second) of an EKI function.
+fn tag_arg(args: &[Value]) -> Result<String, HostError> {
+    args.get(1)
+        .map_or(Err(HostError::new("tag missing")), |v| text_arg(v, "tag"))
 }
 
 fn text_arg(v: &Value, what: &str) -> Result<String, HostError> {
@@ -374,11 +388,8 @@ impl EkiChannel {
         Some(self.run(name, args))
     }
 
+    /// Run the EKI function `name` (upper-case) on this channel.
     fn run(&mut self, name: &str, args: &mut [Value]) -> Result<Value, HostError> {
-        let tag = |args: &[Value]| -> Result<String, HostError> {
-            args.get(1)
-                .map_or(Err(HostError::new("tag missing")), |v| text_arg(v, "tag"))
-        };
         match name {
             "EKI_INIT" => {
                 self.initialised = true;
@@ -408,78 +419,21 @@ impl EkiChannel {
                 Ok(self.st(0, 0, 0))
             }
             "EKI_CHECKBUFFER" => {
-                let t = tag(args)?;
+                let t = tag_arg(args)?;
                 let n = self.buffers.get(&t).map_or(0, VecDeque::len);
                 Ok(self.st(n as i32, 0, 0))
             }
             "EKI_CLEARBUFFER" => {
-                let t = tag(args)?;
+                let t = tag_arg(args)?;
                 let below = format!("{t}/");
                 self.buffers
                     .retain(|k, _| k != &t && !k.starts_with(&below));
                 Ok(self.st(0, 0, 0))
             }
-            "EKI_GETREAL" | "EKI_GETINT" | "EKI_GETBOOL" | "EKI_GETSTRING" => {
-                let t = tag(args)?;
-                if self.ty_of(&t).is_none() {
-                    return Ok(self.st(0, 0, 3));
-                }
-                let Some(raw) = self.buffers.get_mut(&t).and_then(VecDeque::pop_front) else {
-                    return Ok(self.st(0, 0, 1));
-                };
-                let left = self.buffers.get(&t).map_or(0, VecDeque::len) as i32;
-                let slot = args
-                    .get_mut(2)
-                    .ok_or_else(|| HostError::new("variable missing"))?;
-                let parsed = match name {
-                    "EKI_GETREAL" => raw
-                        .trim()
-                        .parse::<f64>()
-                        .ok()
-                        .filter(|x| x.is_finite())
-                        .map(Value::Real),
-                    "EKI_GETINT" => raw.trim().parse::<i32>().ok().map(Value::Int),
-                    "EKI_GETBOOL" => match raw.trim().to_ascii_uppercase().as_str() {
-                        "TRUE" | "1" => Some(Value::Bool(true)),
-                        "FALSE" | "0" => Some(Value::Bool(false)),
-                        _ => None,
-                    },
-                    _ => {
-                        let mut v = slot.clone();
-                        v.set_text(&raw).then_some(v)
-                    }
-                };
-                let ok = parsed.map(|v| *slot = v);
-                Ok(self.st(
-                    left,
-                    i32::from(ok.is_some()),
-                    if ok.is_some() { 0 } else { 4 },
-                ))
-            }
-            "EKI_SETREAL" | "EKI_SETINT" | "EKI_SETBOOL" | "EKI_SETSTRING" => {
-                let t = tag(args)?;
-                if !self.config.send.iter().any(|e| e.tag == t) {
-                    return Ok(self.st(0, 0, 3));
-                }
-                let v = args.get(2).ok_or_else(|| HostError::new("value missing"))?;
-                let text = match (name, v) {
-                    ("EKI_SETREAL", v) => v.as_f64().map(|x| format!("{x}")),
-                    ("EKI_SETINT", Value::Int(i)) => Some(i.to_string()),
-                    ("EKI_SETBOOL", Value::Bool(b)) => {
-                        Some(if *b { "TRUE" } else { "FALSE" }.to_string())
-                    }
-                    ("EKI_SETSTRING", v) => v.text(),
-                    _ => None,
-                }
-                .ok_or_else(|| {
-                    HostError::new(format!("{name}: value is invalid (never assigned)"))
-                })?;
-                self.send.retain(|(k, _)| k != &t);
-                self.send.push((t, text));
-                Ok(self.st(0, 0, 0))
-            }
+            "EKI_GETREAL" | "EKI_GETINT" | "EKI_GETBOOL" | "EKI_GETSTRING" => self.get(name, args),
+            "EKI_SETREAL" | "EKI_SETINT" | "EKI_SETBOOL" | "EKI_SETSTRING" => self.set(name, args),
             "EKI_SEND" => {
-                let root = tag(args)?;
+                let root = tag_arg(args)?;
                 if !self.open || !self.connected {
                     return Ok(self.st(0, 0, 5));
                 }
@@ -498,6 +452,67 @@ impl EkiChannel {
                 "{name} is not an EthernetKRL function"
             ))),
         }
+    }
+
+    /// `EKI_Get{Real,Int,Bool,String}(ch, tag, var)`: take the oldest value of `tag` into
+    /// `var`.
+    fn get(&mut self, name: &str, args: &mut [Value]) -> Result<Value, HostError> {
+        let t = tag_arg(args)?;
+        if self.ty_of(&t).is_none() {
+            return Ok(self.st(0, 0, 3));
+        }
+        let Some(raw) = self.buffers.get_mut(&t).and_then(VecDeque::pop_front) else {
+            return Ok(self.st(0, 0, 1));
+        };
+        let left = self.buffers.get(&t).map_or(0, VecDeque::len) as i32;
+        let slot = args
+            .get_mut(2)
+            .ok_or_else(|| HostError::new("variable missing"))?;
+        let parsed = match name {
+            "EKI_GETREAL" => raw
+                .trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .map(Value::Real),
+            "EKI_GETINT" => raw.trim().parse::<i32>().ok().map(Value::Int),
+            "EKI_GETBOOL" => match raw.trim().to_ascii_uppercase().as_str() {
+                "TRUE" | "1" => Some(Value::Bool(true)),
+                "FALSE" | "0" => Some(Value::Bool(false)),
+                _ => None,
+            },
+            _ => {
+                let mut v = slot.clone();
+                v.set_text(&raw).then_some(v)
+            }
+        };
+        let ok = parsed.map(|v| *slot = v);
+        Ok(self.st(
+            left,
+            i32::from(ok.is_some()),
+            if ok.is_some() { 0 } else { 4 },
+        ))
+    }
+
+    /// `EKI_Set{Real,Int,Bool,String}(ch, tag, value)`: remember `value` for the next
+    /// `EKI_Send` of an element holding `tag`.
+    fn set(&mut self, name: &str, args: &[Value]) -> Result<Value, HostError> {
+        let t = tag_arg(args)?;
+        if !self.config.send.iter().any(|e| e.tag == t) {
+            return Ok(self.st(0, 0, 3));
+        }
+        let v = args.get(2).ok_or_else(|| HostError::new("value missing"))?;
+        let text = match (name, v) {
+            ("EKI_SETREAL", v) => v.as_f64().map(|x| format!("{x}")),
+            ("EKI_SETINT", Value::Int(i)) => Some(i.to_string()),
+            ("EKI_SETBOOL", Value::Bool(b)) => Some(if *b { "TRUE" } else { "FALSE" }.to_string()),
+            ("EKI_SETSTRING", v) => v.text(),
+            _ => None,
+        }
+        .ok_or_else(|| HostError::new(format!("{name}: value is invalid (never assigned)")))?;
+        self.send.retain(|(k, _)| k != &t);
+        self.send.push((t, text));
+        Ok(self.st(0, 0, 0))
     }
 
     /// The XML element `root` from the values set under it, in SEND order.
