@@ -448,54 +448,12 @@ impl Program {
         opts: LoadOptions,
         keep_bodies: bool,
     ) -> Result<Builder> {
-        use rayon::prelude::*;
         let mut b = Builder::new();
         b.keep_bodies = keep_bodies;
         b.strict = opts.strict;
         b.externals(externals)?;
-        let sys_file: Arc<str> = Arc::from("$system.dat");
-        let sys_ast = parse(&sys_file, SYSTEM_DAT)?;
-        let mut parsed = vec![Parsed {
-            file: sys_file,
-            module: b.module("$SYSTEM"),
-            ast: sys_ast,
-        }];
-        let user_modules: Vec<String> = sources
-            .iter()
-            .filter_map(|(name, _)| {
-                Path::new(name)
-                    .file_stem()
-                    .map(|f| f.to_string_lossy().to_ascii_uppercase())
-            })
-            .collect();
-        for (name, text) in SYSTEM_SRC {
-            let stem = name.trim_end_matches(".src").to_ascii_uppercase();
-            if user_modules.contains(&stem) {
-                continue;
-            }
-            let file: Arc<str> = Arc::from(format!("$system/{name}").as_str());
-            let ast = parse(&file, text)?;
-            parsed.push(Parsed {
-                file,
-                module: b.module(&stem),
-                ast,
-            });
-        }
-        // Parsing needs nothing but the file's text; largest files first, so that the
-        // two cores finish together.
-        let mut order: Vec<usize> = (0..sources.len()).collect();
-        order.sort_by_key(|&i| std::cmp::Reverse(sources[i].1.len()));
-        let mut asts: Vec<(usize, Arc<str>, Result<ast::File>)> = order
-            .par_iter()
-            .map(|&i| {
-                let (name, text) = sources[i];
-                let file: Arc<str> = Arc::from(name);
-                let ast = parse(&file, text);
-                (i, file, ast)
-            })
-            .collect();
-        asts.sort_unstable_by_key(|(i, ..)| *i);
-        for (s, (_, file, ast)) in sources.iter().zip(asts) {
+        let mut parsed = b.system_files(sources)?;
+        for (s, (_, file, ast)) in sources.iter().zip(parse_parallel(sources)) {
             let base = Path::new(s.0)
                 .file_name()
                 .map(|f| f.to_string_lossy().to_string())
@@ -505,41 +463,7 @@ impl Program {
                 None => (base.to_ascii_uppercase(), String::new()),
             };
             let ast = ast?;
-            match ext.as_str() {
-                "src" if ast.data.is_some() => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "a .src file holds DEF routines, not DEFDAT",
-                    ));
-                }
-                "sub" if ast.data.is_some() => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "a .sub (submit) file holds DEF routines, not DEFDAT",
-                    ));
-                }
-                "dat" if !ast.routines.is_empty() => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "a .dat file holds a DEFDAT, not routines",
-                    ));
-                }
-                "src" | "dat" | "sub" => {}
-                _ => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "KRL files end in .src, .sub or .dat",
-                    ));
-                }
-            }
+            check_file_kind(&file, &ext, &ast)?;
             let module = b.module(&stem);
             parsed.push(Parsed { file, module, ast });
         }
@@ -623,6 +547,94 @@ impl Program {
                 })
                 .collect(),
         }
+    }
+}
+
+impl Builder {
+    /// The built-in files: `$system.dat`, then each built-in `.src` the program does not
+    /// bring a file of the same name for.
+    fn system_files(&mut self, sources: &[(&str, &str)]) -> Result<Vec<Parsed>> {
+        let sys_file: Arc<str> = Arc::from("$system.dat");
+        let sys_ast = parse(&sys_file, SYSTEM_DAT)?;
+        let mut parsed = vec![Parsed {
+            file: sys_file,
+            module: self.module("$SYSTEM"),
+            ast: sys_ast,
+        }];
+        let user_modules: Vec<String> = sources
+            .iter()
+            .filter_map(|(name, _)| {
+                Path::new(name)
+                    .file_stem()
+                    .map(|f| f.to_string_lossy().to_ascii_uppercase())
+            })
+            .collect();
+        for (name, text) in SYSTEM_SRC {
+            let stem = name.trim_end_matches(".src").to_ascii_uppercase();
+            if user_modules.contains(&stem) {
+                continue;
+            }
+            let file: Arc<str> = Arc::from(format!("$system/{name}").as_str());
+            let ast = parse(&file, text)?;
+            parsed.push(Parsed {
+                file,
+                module: self.module(&stem),
+                ast,
+            });
+        }
+        Ok(parsed)
+    }
+}
+
+/// Parse the program's files on rayon's pool, returned in the order given (index, file
+/// name, syntax tree or error).
+fn parse_parallel(sources: &[(&str, &str)]) -> Vec<(usize, Arc<str>, Result<ast::File>)> {
+    use rayon::prelude::*;
+    // Parsing needs nothing but the file's text; largest files first, so that the
+    // two cores finish together.
+    let mut order: Vec<usize> = (0..sources.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(sources[i].1.len()));
+    let mut asts: Vec<(usize, Arc<str>, Result<ast::File>)> = order
+        .par_iter()
+        .map(|&i| {
+            let (name, text) = sources[i];
+            let file: Arc<str> = Arc::from(name);
+            let ast = parse(&file, text);
+            (i, file, ast)
+        })
+        .collect();
+    asts.sort_unstable_by_key(|(i, ..)| *i);
+    asts
+}
+
+/// Refuse a file whose extension (lower-case) does not fit its contents.
+fn check_file_kind(file: &Arc<str>, ext: &str, ast: &ast::File) -> Result<()> {
+    match ext {
+        "src" if ast.data.is_some() => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "a .src file holds DEF routines, not DEFDAT",
+        )),
+        "sub" if ast.data.is_some() => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "a .sub (submit) file holds DEF routines, not DEFDAT",
+        )),
+        "dat" if !ast.routines.is_empty() => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "a .dat file holds a DEFDAT, not routines",
+        )),
+        "src" | "dat" | "sub" => Ok(()),
+        _ => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "KRL files end in .src, .sub or .dat",
+        )),
     }
 }
 
@@ -963,6 +975,24 @@ impl Builder {
 
     fn build(&mut self, parsed: &[Parsed]) -> Result<()> {
         // 1. Types.
+        self.add_types(parsed)?;
+        // 2. Data lists.
+        for p in parsed {
+            if let Some(d) = &p.ast.data {
+                self.data_list(p, d)?;
+            }
+        }
+        // 3. Routine signatures.
+        for p in parsed {
+            self.signatures(p)?;
+        }
+        self.routines = (0..self.sigs.len()).map(|_| None).collect();
+        // 4. Bodies.
+        self.bodies(parsed)
+    }
+
+    /// Step 1 of [`Builder::build`]: the types of every data list and routine.
+    fn add_types(&mut self, parsed: &[Parsed]) -> Result<()> {
         for p in parsed {
             if let Some(d) = &p.ast.data {
                 for t in &d.types {
@@ -975,232 +1005,232 @@ impl Builder {
                 }
             }
         }
-        // 2. Data lists.
-        for p in parsed {
-            let Some(d) = &p.ast.data else { continue };
-            check_name(&p.file, d.line, &d.name)?;
-            if d.name != self.modules[p.module].name
-                && is_module_ident(&self.modules[p.module].name)
-            {
+        Ok(())
+    }
+
+    /// Step 2 of [`Builder::build`]: one data list's name, signals, variables and
+    /// initialisations.
+    fn data_list(&mut self, p: &Parsed, d: &ast::DataList) -> Result<()> {
+        check_name(&p.file, d.line, &d.name)?;
+        if d.name != self.modules[p.module].name && is_module_ident(&self.modules[p.module].name) {
+            return Err(cerr(
+                &p.file,
+                d.line,
+                format!(
+                    "DEFDAT `{}` is not named like its file (`{}`)",
+                    d.name, self.modules[p.module].name
+                ),
+            ));
+        }
+        // A system data list (`$CONFIG`, `$MACHINE`, ...) declares global names.
+        let system_list = d.name.starts_with('$');
+        for sg in &d.signals {
+            if sg.global && !d.public && !system_list {
                 return Err(cerr(
                     &p.file,
-                    d.line,
+                    sg.line,
+                    "GLOBAL SIGNAL needs a PUBLIC data list (DEFDAT name PUBLIC)",
+                ));
+            }
+            let sym = signal_sym(&p.file, sg)?;
+            self.declare(
+                &p.file,
+                p.module,
+                sg.global || system_list,
+                &sg.name,
+                sg.line,
+                sym,
+            )?;
+        }
+        for decl in &d.decls {
+            if decl.global && !d.public && !system_list {
+                return Err(cerr(
+                    &p.file,
+                    decl.line,
+                    "GLOBAL data needs a PUBLIC data list (DEFDAT name PUBLIC)",
+                ));
+            }
+            self.data_decl(p, decl, decl.global || system_list)?;
+        }
+        for (target, value, line) in &d.inits {
+            self.data_init(p, target, value, *line)?;
+        }
+        Ok(())
+    }
+
+    /// One declaration of a data list: a global slot and initial value per item.
+    fn data_decl(&mut self, p: &Parsed, decl: &ast::Decl, global: bool) -> Result<()> {
+        let ty0 = self.resolve_type(&p.file, &decl.ty, &None)?;
+        for it in &decl.items {
+            let ty = match &it.dims {
+                None => ty0.clone(),
+                Some(d) if d.contains(&0) => {
+                    return Err(cerr(&p.file, it.line, "a data list array needs a size"));
+                }
+                Some(d) => Type::Array(Box::new(ty0.clone()), d.clone()),
+            };
+            let slot = self.globals.len();
+            self.declare(
+                &p.file,
+                p.module,
+                global,
+                &it.name,
+                it.line,
+                Sym::Global(slot),
+            )?;
+            let mut v = Value::fresh(&ty, &self.types);
+            if let Some(init) = &it.init {
+                let c = self.checker();
+                let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
+                let e = c.expr_to(&mut ctx, init, &ty, it.line)?;
+                let iv = const_eval(&e).ok_or_else(|| {
+                    cerr(
+                        &p.file,
+                        it.line,
+                        format!("initial value of `{}` is not a constant", it.name),
+                    )
+                })?;
+                merge(&mut v, iv);
+            } else if decl.constant && it.dims.is_none() {
+                // A CONST array may be filled element by element below.
+                return Err(cerr(
+                    &p.file,
+                    it.line,
+                    format!("CONST `{}` needs a value", it.name),
+                ));
+            }
+            self.globals.push(GlobalVar {
+                name: it.name.clone(),
+                ty,
+                writable: !decl.constant,
+            });
+            self.init.push(v);
+        }
+        Ok(())
+    }
+
+    /// One initialisation of a data list (`target = value`, after the declarations).
+    fn data_init(
+        &mut self,
+        p: &Parsed,
+        target: &ast::Expr,
+        value: &ast::Expr,
+        line: u32,
+    ) -> Result<()> {
+        let c = self.checker();
+        let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
+        // An initialisation, not a write: CONST arrays are filled this way.
+        let (place, ty) = c.place(&mut ctx, target, false)?;
+        let e = c.expr_to(&mut ctx, value, &ty, line)?;
+        let v =
+            const_eval(&e).ok_or_else(|| cerr(&p.file, line, "initial value is not a constant"))?;
+        let Root::Global(slot) = place.root else {
+            return Err(cerr(
+                &p.file,
+                line,
+                "only data list variables can be initialised here",
+            ));
+        };
+        let InitPath { idx, row } = init_path(&p.file, line, &place.steps)?;
+        let mut slotv = &mut self.init[slot];
+        for i in idx {
+            slotv = match slotv {
+                Value::Struct(f) | Value::Array(f) => &mut f[i],
+                _ => return Err(cerr(&p.file, line, "not a structure or array")),
+            };
+        }
+        if let Some((start, len)) = row {
+            let (Value::Array(dst), Value::Array(src)) = (slotv, &v) else {
+                return Err(cerr(&p.file, line, "a row takes a CHAR string"));
+            };
+            let Some(d) = dst.get_mut(start..start + len) else {
+                return Err(cerr(&p.file, line, "index out of range"));
+            };
+            for (dv, sv) in d.iter_mut().zip(src.iter()) {
+                merge(dv, sv.clone());
+            }
+            return Ok(());
+        }
+        merge(slotv, v);
+        Ok(())
+    }
+
+    /// Step 3 of [`Builder::build`]: the signatures of a file's routines and its `EXT`
+    /// names.
+    fn signatures(&mut self, p: &Parsed) -> Result<()> {
+        for (k, r) in p.ast.routines.iter().enumerate() {
+            self.routine_sig(p, k, r)?;
+        }
+        for (name, line) in p
+            .ast
+            .exts
+            .iter()
+            .chain(p.ast.data.iter().flat_map(|d| d.exts.iter()))
+        {
+            check_name(&p.file, *line, name)?;
+            self.ext_names.insert(name.clone());
+        }
+        Ok(())
+    }
+
+    /// Declare the `k`-th routine of a file and record its signature.
+    fn routine_sig(&mut self, p: &Parsed, k: usize, r: &ast::Routine) -> Result<()> {
+        let id = self.sigs.len();
+        let modname = self.modules[p.module].name.clone();
+        // The first routine is the module's main routine, callable from other
+        // modules; controllers run it whatever its name (ROS-I's `ros_rsi.src`
+        // holds `DEF RSI_AxisCorr`).
+        let _ = is_module_ident(&modname);
+        let global = r.global || k == 0;
+        self.declare(&p.file, p.module, global, &r.name, r.line, Sym::Routine(id))?;
+        let mut params = vec![];
+        for prm in &r.params {
+            check_name(&p.file, prm.line, &prm.name)?;
+            let decl = r
+                .decls
+                .iter()
+                .find_map(|d| d.items.iter().find(|i| i.name == prm.name).map(|i| (d, i)));
+            let Some((d, item)) = decl else {
+                return Err(cerr(
+                    &p.file,
+                    prm.line,
+                    format!("parameter `{}` has no declaration", prm.name),
+                ));
+            };
+            let ty = self.resolve_type(&p.file, &d.ty, &item.dims)?;
+            if prm.array != matches!(ty, Type::Array(..)) {
+                return Err(cerr(
+                    &p.file,
+                    prm.line,
                     format!(
-                        "DEFDAT `{}` is not named like its file (`{}`)",
-                        d.name, self.modules[p.module].name
+                        "parameter `{}`: `[]` and its declaration disagree",
+                        prm.name
                     ),
                 ));
             }
-            // A system data list (`$CONFIG`, `$MACHINE`, ...) declares global names.
-            let system_list = d.name.starts_with('$');
-            for sg in &d.signals {
-                if sg.global && !d.public && !system_list {
-                    return Err(cerr(
-                        &p.file,
-                        sg.line,
-                        "GLOBAL SIGNAL needs a PUBLIC data list (DEFDAT name PUBLIC)",
-                    ));
-                }
-                let sym = signal_sym(&p.file, sg)?;
-                self.declare(
-                    &p.file,
-                    p.module,
-                    sg.global || system_list,
-                    &sg.name,
-                    sg.line,
-                    sym,
-                )?;
-            }
-            for decl in &d.decls {
-                if decl.global && !d.public && !system_list {
-                    return Err(cerr(
-                        &p.file,
-                        decl.line,
-                        "GLOBAL data needs a PUBLIC data list (DEFDAT name PUBLIC)",
-                    ));
-                }
-                let ty0 = self.resolve_type(&p.file, &decl.ty, &None)?;
-                for it in &decl.items {
-                    let ty = match &it.dims {
-                        None => ty0.clone(),
-                        Some(d) if d.contains(&0) => {
-                            return Err(cerr(&p.file, it.line, "a data list array needs a size"));
-                        }
-                        Some(d) => Type::Array(Box::new(ty0.clone()), d.clone()),
-                    };
-                    let slot = self.globals.len();
-                    self.declare(
-                        &p.file,
-                        p.module,
-                        decl.global || system_list,
-                        &it.name,
-                        it.line,
-                        Sym::Global(slot),
-                    )?;
-                    let mut v = Value::fresh(&ty, &self.types);
-                    if let Some(init) = &it.init {
-                        let c = self.checker();
-                        let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
-                        let e = c.expr_to(&mut ctx, init, &ty, it.line)?;
-                        let iv = const_eval(&e).ok_or_else(|| {
-                            cerr(
-                                &p.file,
-                                it.line,
-                                format!("initial value of `{}` is not a constant", it.name),
-                            )
-                        })?;
-                        merge(&mut v, iv);
-                    } else if decl.constant && it.dims.is_none() {
-                        // A CONST array may be filled element by element below.
-                        return Err(cerr(
-                            &p.file,
-                            it.line,
-                            format!("CONST `{}` needs a value", it.name),
-                        ));
-                    }
-                    self.globals.push(GlobalVar {
-                        name: it.name.clone(),
-                        ty,
-                        writable: !decl.constant,
-                    });
-                    self.init.push(v);
-                }
-            }
-            for (target, value, line) in &d.inits {
-                let c = self.checker();
-                let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
-                // An initialisation, not a write: CONST arrays are filled this way.
-                let (place, ty) = c.place(&mut ctx, target, false)?;
-                let e = c.expr_to(&mut ctx, value, &ty, *line)?;
-                let v = const_eval(&e)
-                    .ok_or_else(|| cerr(&p.file, *line, "initial value is not a constant"))?;
-                let Root::Global(slot) = place.root else {
-                    return Err(cerr(
-                        &p.file,
-                        *line,
-                        "only data list variables can be initialised here",
-                    ));
-                };
-                let mut idx = vec![];
-                // `NAME[i,]="text"`: a row of a CHAR array (first element, length), as
-                // `$config.dat` names its tools and bases (`TOOL_NAME[1,]="Tool_1"`).
-                let mut row = None;
-                for st in &place.steps {
-                    match st {
-                        Step::Field(i) => idx.push(*i),
-                        Step::Row(es, dims) => {
-                            let mut ix: Vec<i64> = es
-                                .iter()
-                                .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
-                                .collect::<Option<_>>()
-                                .ok_or_else(|| cerr(&p.file, *line, "index is not a constant"))?;
-                            ix.push(1);
-                            let start = flat_index(&ix, dims)
-                                .ok_or_else(|| cerr(&p.file, *line, "index out of range"))?;
-                            row = Some((start, dims[dims.len() - 1]));
-                        }
-                        Step::Index(es, dims) => {
-                            let ix: Option<Vec<i64>> = es
-                                .iter()
-                                .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
-                                .collect();
-                            let ix =
-                                ix.ok_or_else(|| cerr(&p.file, *line, "index is not a constant"))?;
-                            idx.push(
-                                flat_index(&ix, dims)
-                                    .ok_or_else(|| cerr(&p.file, *line, "index out of range"))?,
-                            );
-                        }
-                    }
-                }
-                let mut slotv = &mut self.init[slot];
-                for i in idx {
-                    slotv = match slotv {
-                        Value::Struct(f) | Value::Array(f) => &mut f[i],
-                        _ => return Err(cerr(&p.file, *line, "not a structure or array")),
-                    };
-                }
-                if let Some((start, len)) = row {
-                    let (Value::Array(dst), Value::Array(src)) = (slotv, &v) else {
-                        return Err(cerr(&p.file, *line, "a row takes a CHAR string"));
-                    };
-                    let Some(d) = dst.get_mut(start..start + len) else {
-                        return Err(cerr(&p.file, *line, "index out of range"));
-                    };
-                    for (dv, sv) in d.iter_mut().zip(src.iter()) {
-                        merge(dv, sv.clone());
-                    }
-                    continue;
-                }
-                merge(slotv, v);
-            }
+            params.push((prm.mode, ty));
         }
-        // 3. Routine signatures.
-        for p in parsed {
-            for (k, r) in p.ast.routines.iter().enumerate() {
-                let id = self.sigs.len();
-                let modname = self.modules[p.module].name.clone();
-                // The first routine is the module's main routine, callable from other
-                // modules; controllers run it whatever its name (ROS-I's `ros_rsi.src`
-                // holds `DEF RSI_AxisCorr`).
-                let _ = is_module_ident(&modname);
-                let global = r.global || k == 0;
-                self.declare(&p.file, p.module, global, &r.name, r.line, Sym::Routine(id))?;
-                let mut params = vec![];
-                for prm in &r.params {
-                    check_name(&p.file, prm.line, &prm.name)?;
-                    let decl = r
-                        .decls
-                        .iter()
-                        .find_map(|d| d.items.iter().find(|i| i.name == prm.name).map(|i| (d, i)));
-                    let Some((d, item)) = decl else {
-                        return Err(cerr(
-                            &p.file,
-                            prm.line,
-                            format!("parameter `{}` has no declaration", prm.name),
-                        ));
-                    };
-                    let ty = self.resolve_type(&p.file, &d.ty, &item.dims)?;
-                    if prm.array != matches!(ty, Type::Array(..)) {
-                        return Err(cerr(
-                            &p.file,
-                            prm.line,
-                            format!(
-                                "parameter `{}`: `[]` and its declaration disagree",
-                                prm.name
-                            ),
-                        ));
-                    }
-                    params.push((prm.mode, ty));
+        let ret = match &r.ret {
+            None => None,
+            Some((t, dims)) => {
+                if dims.as_ref().is_some_and(|d| d.contains(&0)) {
+                    return Err(cerr(&p.file, t.line, "a DEFFCT array type needs a size"));
                 }
-                let ret = match &r.ret {
-                    None => None,
-                    Some((t, dims)) => {
-                        if dims.as_ref().is_some_and(|d| d.contains(&0)) {
-                            return Err(cerr(&p.file, t.line, "a DEFFCT array type needs a size"));
-                        }
-                        Some(self.resolve_type(&p.file, t, dims)?)
-                    }
-                };
-                self.sigs.push(RoutineSig {
-                    name: r.name.clone(),
-                    params,
-                    ret,
-                });
+                Some(self.resolve_type(&p.file, t, dims)?)
             }
-            for (name, line) in p
-                .ast
-                .exts
-                .iter()
-                .chain(p.ast.data.iter().flat_map(|d| d.exts.iter()))
-            {
-                check_name(&p.file, *line, name)?;
-                self.ext_names.insert(name.clone());
-            }
-        }
-        self.routines = (0..self.sigs.len()).map(|_| None).collect();
-        // 4. Bodies: each routine on its own (rayon's pool), against the names and
-        // signatures above; the first error and the warnings in the order of the files.
+        };
+        self.sigs.push(RoutineSig {
+            name: r.name.clone(),
+            params,
+            ret,
+        });
+        Ok(())
+    }
+
+    /// Step 4 of [`Builder::build`]: each routine's body on its own (rayon's pool),
+    /// against the names and signatures above; the first error and the warnings in the
+    /// order of the files.
+    fn bodies(&mut self, parsed: &[Parsed]) -> Result<()> {
         use rayon::prelude::*;
         let jobs: Vec<(&Parsed, &ast::Routine)> = parsed
             .iter()
@@ -1290,6 +1320,49 @@ fn is_module_ident(s: &str) -> bool {
         && !s.as_bytes()[0].is_ascii_digit()
         && s.bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'$')
+}
+
+/// Where a data list initialisation writes in its variable's value.
+struct InitPath {
+    /// Element indices, outermost first.
+    idx: Vec<usize>,
+    /// For `NAME[i,]="text"`: the row (first element, length).
+    row: Option<(usize, usize)>,
+}
+
+/// The constant path of a data list initialisation's target.
+fn init_path(file: &Arc<str>, line: u32, steps: &[Step]) -> Result<InitPath> {
+    let mut idx = vec![];
+    // `NAME[i,]="text"`: a row of a CHAR array (first element, length), as
+    // `$config.dat` names its tools and bases (`TOOL_NAME[1,]="Tool_1"`).
+    let mut row = None;
+    for st in steps {
+        match st {
+            Step::Field(i) => idx.push(*i),
+            Step::Row(es, dims) => {
+                let mut ix: Vec<i64> = es
+                    .iter()
+                    .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
+                    .collect::<Option<_>>()
+                    .ok_or_else(|| cerr(file, line, "index is not a constant"))?;
+                ix.push(1);
+                let start =
+                    flat_index(&ix, dims).ok_or_else(|| cerr(file, line, "index out of range"))?;
+                row = Some((start, dims[dims.len() - 1]));
+            }
+            Step::Index(es, dims) => {
+                let ix: Option<Vec<i64>> = es
+                    .iter()
+                    .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
+                    .collect();
+                let ix = ix.ok_or_else(|| cerr(file, line, "index is not a constant"))?;
+                idx.push(
+                    flat_index(&ix, dims).ok_or_else(|| cerr(file, line, "index out of range"))?,
+                );
+            }
+        }
+    }
+    Ok(InitPath { idx, row })
 }
 
 /// 0-based flat index of 1-based indices, or None when out of range.
