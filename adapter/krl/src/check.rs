@@ -1531,6 +1531,29 @@ impl<'a> Checker<'a> {
                 return Err(cerr(file, sg.line, format!("`{}` declared twice", sg.name)));
             }
         }
+        self.declare_locals(&mut ctx, r, &mut locals)?;
+        let body = self.block(&mut ctx, &r.body)?;
+        Ok(ir::Routine {
+            name: r.name.clone(),
+            file: file.clone(),
+            line: r.line,
+            end_line: r.end_line,
+            params: sig.params.clone(),
+            ret: sig.ret.clone(),
+            locals,
+            body,
+        })
+    }
+
+    /// Declare a routine's local variables (not its parameters) with their initial
+    /// values, after the parameters' slots.
+    fn declare_locals(
+        &self,
+        ctx: &mut Ctx,
+        r: &ast::Routine,
+        locals: &mut Vec<Value>,
+    ) -> Result<()> {
+        let file = &ctx.file.clone();
         for d in &r.decls {
             if d.global {
                 return Err(cerr(
@@ -1572,7 +1595,7 @@ impl<'a> Checker<'a> {
                 };
                 let mut v = Value::fresh(&ty, self.types);
                 if let Some(init) = &it.init {
-                    let e = self.expr_to(&mut ctx, init, &ty, it.line)?;
+                    let e = self.expr_to(ctx, init, &ty, it.line)?;
                     let iv = const_eval(&e).ok_or_else(|| {
                         cerr(
                             file,
@@ -1592,17 +1615,7 @@ impl<'a> Checker<'a> {
                 locals.push(v);
             }
         }
-        let body = self.block(&mut ctx, &r.body)?;
-        Ok(ir::Routine {
-            name: r.name.clone(),
-            file: file.clone(),
-            line: r.line,
-            end_line: r.end_line,
-            params: sig.params.clone(),
-            ret: sig.ret.clone(),
-            locals,
-            body,
-        })
+        Ok(())
     }
 
     /// A block: its labels are visible to `GOTO`s in it and in the blocks it holds (a
@@ -1692,88 +1705,22 @@ impl<'a> Checker<'a> {
                 S::If(c, self.block(ctx, t)?, self.block(ctx, e)?)
             }
             StmtKind::Switch(e, cases, default) => {
-                let (x, t) = self.expr(ctx, e, None)?;
-                if !matches!(t, Type::Int | Type::Char | Type::Enum(_)) {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("SWITCH needs INT, CHAR or an ENUM, not {}", self.show(&t)),
-                    ));
-                }
-                let mut out = vec![];
-                let mut seen: Vec<Value> = vec![];
-                for (vals, body, cline) in cases {
-                    let mut vs = vec![];
-                    for v in vals {
-                        let ce = self.expr_to(ctx, v, &t, *cline)?;
-                        let cv = const_eval(&ce).ok_or_else(|| {
-                            cerr(&file, *cline, "a CASE value must be a constant")
-                        })?;
-                        if seen.contains(&cv) {
-                            return Err(cerr(&file, *cline, "CASE value given twice"));
-                        }
-                        seen.push(cv.clone());
-                        vs.push(cv);
-                    }
-                    out.push((vs, self.block(ctx, body)?));
-                }
-                let d = match default {
-                    Some(b) => self.block(ctx, b)?,
-                    None => vec![],
-                };
-                S::Switch(x, out, d)
+                self.switch(ctx, e, cases, default.as_deref(), line)?
             }
             StmtKind::For(v, a, b, step, body) => {
-                check_name(&file, line, v)?;
-                let name_expr = ast::Expr {
-                    kind: ExprKind::Name(v.clone()),
-                    line,
-                };
-                let (place, ty) = self.place(ctx, &name_expr, true)?;
-                if ty != Type::Int {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("FOR counter `{v}` must be INT, not {}", self.show(&ty)),
-                    ));
-                }
+                let place = self.for_counter(ctx, v, line)?;
                 let a = self.expr_to(ctx, a, &Type::Int, line)?;
                 let b = self.expr_to(ctx, b, &Type::Int, line)?;
-                let step = match step {
-                    None => 1,
-                    Some(e) => {
-                        let ce = self.expr_to(ctx, e, &Type::Int, line)?;
-                        match const_eval(&ce) {
-                            Some(Value::Int(0)) => {
-                                return Err(cerr(&file, line, "STEP must not be 0"));
-                            }
-                            Some(Value::Int(i)) => i,
-                            _ => return Err(cerr(&file, line, "STEP must be an INT constant")),
-                        }
-                    }
-                };
-                ctx.loops += 1;
-                let body = self.block(ctx, body);
-                ctx.loops -= 1;
-                S::For(place, a, b, step, body?)
+                let step = self.for_step(ctx, step.as_deref(), line)?;
+                S::For(place, a, b, step, self.loop_body(ctx, body)?)
             }
-            StmtKind::Loop(body) => {
-                ctx.loops += 1;
-                let b = self.block(ctx, body);
-                ctx.loops -= 1;
-                S::Loop(b?)
-            }
+            StmtKind::Loop(body) => S::Loop(self.loop_body(ctx, body)?),
             StmtKind::While(c, body) => {
                 let c = self.cond(ctx, c, "a WHILE condition")?;
-                ctx.loops += 1;
-                let b = self.block(ctx, body);
-                ctx.loops -= 1;
-                S::While(c, b?)
+                S::While(c, self.loop_body(ctx, body)?)
             }
             StmtKind::Repeat(body, c) => {
-                ctx.loops += 1;
-                let b = self.block(ctx, body);
-                ctx.loops -= 1;
+                let b = self.loop_body(ctx, body);
                 let c = self.cond(ctx, c, "an UNTIL condition")?;
                 S::Repeat(b?, c)
             }
@@ -1798,21 +1745,7 @@ impl<'a> Checker<'a> {
                 }
             },
             StmtKind::InterruptDecl(n, c, name, args) => {
-                let n = self.expr_to(ctx, n, &Type::Int, line)?;
-                let saved = std::mem::take(&mut ctx.locals);
-                let c = self.cond(ctx, c, "an interrupt condition");
-                let call = self.call(ctx, name, args, line, false);
-                ctx.locals = saved;
-                let c = c?;
-                let (call, _) = call?;
-                let ir::Expr::Call(r, args) = call else {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("interrupt routine `{name}` must be a KRL routine"),
-                    ));
-                };
-                S::InterruptDecl(n, c, r, args)
+                self.interrupt_decl(ctx, n, c, name, args, line)?
             }
             StmtKind::InterruptCtl(what, n) => {
                 let n = match n {
@@ -1824,6 +1757,121 @@ impl<'a> Checker<'a> {
             StmtKind::Motion(m) => S::Motion(Box::new(self.motion(ctx, m, line)?)),
             _ => self.stmt_more(ctx, s)?,
         })
+    }
+
+    /// The body of a loop (`EXIT` may leave it).
+    fn loop_body(&self, ctx: &mut Ctx, body: &[ast::Stmt]) -> Result<Vec<ir::Stmt>> {
+        ctx.loops += 1;
+        let b = self.block(ctx, body);
+        ctx.loops -= 1;
+        b
+    }
+
+    /// `SWITCH e CASE ... DEFAULT ... ENDSWITCH`: constant, distinct CASE values of the
+    /// selector's type.
+    fn switch(
+        &self,
+        ctx: &mut Ctx,
+        e: &ast::Expr,
+        cases: &[(Vec<ast::Expr>, Vec<ast::Stmt>, u32)],
+        default: Option<&[ast::Stmt]>,
+        line: u32,
+    ) -> Result<S> {
+        let file = ctx.file.clone();
+        let (x, t) = self.expr(ctx, e, None)?;
+        if !matches!(t, Type::Int | Type::Char | Type::Enum(_)) {
+            return Err(cerr(
+                &file,
+                line,
+                format!("SWITCH needs INT, CHAR or an ENUM, not {}", self.show(&t)),
+            ));
+        }
+        let mut out = vec![];
+        let mut seen: Vec<Value> = vec![];
+        for (vals, body, cline) in cases {
+            let mut vs = vec![];
+            for v in vals {
+                let ce = self.expr_to(ctx, v, &t, *cline)?;
+                let cv = const_eval(&ce)
+                    .ok_or_else(|| cerr(&file, *cline, "a CASE value must be a constant"))?;
+                if seen.contains(&cv) {
+                    return Err(cerr(&file, *cline, "CASE value given twice"));
+                }
+                seen.push(cv.clone());
+                vs.push(cv);
+            }
+            out.push((vs, self.block(ctx, body)?));
+        }
+        let d = match default {
+            Some(b) => self.block(ctx, b)?,
+            None => vec![],
+        };
+        Ok(S::Switch(x, out, d))
+    }
+
+    /// The counter of a `FOR`: a writable INT variable.
+    fn for_counter(&self, ctx: &mut Ctx, v: &str, line: u32) -> Result<Place> {
+        let file = ctx.file.clone();
+        check_name(&file, line, v)?;
+        let name_expr = ast::Expr {
+            kind: ExprKind::Name(v.to_string()),
+            line,
+        };
+        let (place, ty) = self.place(ctx, &name_expr, true)?;
+        if ty != Type::Int {
+            return Err(cerr(
+                &file,
+                line,
+                format!("FOR counter `{v}` must be INT, not {}", self.show(&ty)),
+            ));
+        }
+        Ok(place)
+    }
+
+    /// The `STEP` of a `FOR`: an INT constant other than 0 (1 when not given).
+    fn for_step(&self, ctx: &mut Ctx, step: Option<&ast::Expr>, line: u32) -> Result<i32> {
+        let file = ctx.file.clone();
+        Ok(match step {
+            None => 1,
+            Some(e) => {
+                let ce = self.expr_to(ctx, e, &Type::Int, line)?;
+                match const_eval(&ce) {
+                    Some(Value::Int(0)) => {
+                        return Err(cerr(&file, line, "STEP must not be 0"));
+                    }
+                    Some(Value::Int(i)) => i,
+                    _ => return Err(cerr(&file, line, "STEP must be an INT constant")),
+                }
+            }
+        })
+    }
+
+    /// `INTERRUPT DECL n WHEN c DO call`: the condition and the call are checked in the
+    /// global scope; the call is to a KRL routine.
+    fn interrupt_decl(
+        &self,
+        ctx: &mut Ctx,
+        n: &ast::Expr,
+        c: &ast::Expr,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+    ) -> Result<S> {
+        let n = self.expr_to(ctx, n, &Type::Int, line)?;
+        let saved = std::mem::take(&mut ctx.locals);
+        let c = self.cond(ctx, c, "an interrupt condition");
+        let call = self.call(ctx, name, args, line, false);
+        ctx.locals = saved;
+        let c = c?;
+        let (call, _) = call?;
+        let ir::Expr::Call(r, args) = call else {
+            return Err(cerr(
+                &ctx.file,
+                line,
+                format!("interrupt routine `{name}` must be a KRL routine"),
+            ));
+        };
+        Ok(S::InterruptDecl(n, c, r, args))
     }
 
     /// Statements beyond the basic ones: spline blocks, jumps, triggers, error handling.
@@ -2117,81 +2165,11 @@ impl<'a> Checker<'a> {
     fn place(&self, ctx: &mut Ctx, e: &ast::Expr, write: bool) -> Result<(Place, Type)> {
         let file = ctx.file.clone();
         match &e.kind {
-            ExprKind::Name(n) => {
-                check_name(&file, e.line, n)?;
-                match self.lookup(ctx, n) {
-                    Some(Name::Var(root, ty, writable)) => {
-                        if write && !writable {
-                            return Err(cerr(&file, e.line, format!("`{n}` is write-protected")));
-                        }
-                        if write && matches!(root, Root::Dyn(_)) {
-                            return Err(cerr(
-                                &file,
-                                e.line,
-                                format!("`{n}` can only be written element by element"),
-                            ));
-                        }
-                        Ok((
-                            Place {
-                                root,
-                                steps: vec![],
-                                name: Arc::from(n.as_str()),
-                            },
-                            ty,
-                        ))
-                    }
-                    Some(Name::Routine(_)) => Err(cerr(
-                        &file,
-                        e.line,
-                        format!("`{n}` is a routine, not a variable"),
-                    )),
-                    Some(Name::Signal(d, a, b)) => {
-                        self.signal_place(&file, e.line, n, d, a, b, write)
-                    }
-                    Some(Name::Analog(ch)) => self.analog_place(ctx, &file, e.line, n, ch),
-                    None if n.starts_with('$') => Err(self.unknown_sys(&file, e.line, n)),
-                    None => Err(cerr(&file, e.line, format!("`{n}` is not declared"))),
-                }
-            }
+            ExprKind::Name(n) => self.name_place(ctx, n, e.line, write),
             ExprKind::Index(b, idx) if idx.last().is_some_and(|i| i.kind == ExprKind::Omitted) => {
                 self.row_place(ctx, e, b, idx, write)
             }
-            ExprKind::Index(b, idx) => {
-                let (mut p, ty) = self.place_inner(ctx, b, write)?;
-                let Type::Array(elem, dims) = ty else {
-                    return Err(cerr(&file, e.line, format!("`{}` is not an array", p.name)));
-                };
-                if idx.is_empty() {
-                    // `NAME[]`: the whole array (a string, or an array argument such
-                    // as SET_KRLMSG's parameters; `assign` refuses assigning one).
-                    return Ok((p, Type::Array(elem, dims)));
-                }
-                if idx.len() != dims.len() {
-                    return Err(cerr(
-                        &file,
-                        e.line,
-                        format!(
-                            "`{}` has {} dimension(s), {} index(es) given",
-                            p.name,
-                            dims.len(),
-                            idx.len()
-                        ),
-                    ));
-                }
-                let mut xs = vec![];
-                for i in idx {
-                    xs.push(self.expr_to(ctx, i, &Type::Int, e.line)?);
-                }
-                if matches!(p.root, Root::Dyn(_)) {
-                    if !p.steps.is_empty() {
-                        return Err(cerr(&file, e.line, "unsupported access"));
-                    }
-                } else if dims.contains(&0) {
-                    // Array parameter of any length: the length is known only when running.
-                }
-                p.steps.push(Step::Index(xs, dims));
-                Ok((p, *elem))
-            }
+            ExprKind::Index(b, idx) => self.index_place(ctx, e, b, idx, write),
             ExprKind::Field(b, f) => {
                 let (mut p, ty) = self.place_inner(ctx, b, write)?;
                 if matches!(p.root, Root::Dyn(_)) && write {
@@ -2221,6 +2199,90 @@ impl<'a> Checker<'a> {
             }
             _ => Err(cerr(&file, e.line, "not a variable")),
         }
+    }
+
+    /// The place a name stands for: a variable (a system variable is written element by
+    /// element), or a SIGNAL.
+    fn name_place(&self, ctx: &Ctx, n: &str, line: u32, write: bool) -> Result<(Place, Type)> {
+        let file = ctx.file.clone();
+        check_name(&file, line, n)?;
+        match self.lookup(ctx, n) {
+            Some(Name::Var(root, ty, writable)) => {
+                if write && !writable {
+                    return Err(cerr(&file, line, format!("`{n}` is write-protected")));
+                }
+                if write && matches!(root, Root::Dyn(_)) {
+                    return Err(cerr(
+                        &file,
+                        line,
+                        format!("`{n}` can only be written element by element"),
+                    ));
+                }
+                Ok((
+                    Place {
+                        root,
+                        steps: vec![],
+                        name: Arc::from(n),
+                    },
+                    ty,
+                ))
+            }
+            Some(Name::Routine(_)) => Err(cerr(
+                &file,
+                line,
+                format!("`{n}` is a routine, not a variable"),
+            )),
+            Some(Name::Signal(d, a, b)) => self.signal_place(&file, line, n, d, a, b, write),
+            Some(Name::Analog(ch)) => self.analog_place(ctx, &file, line, n, ch),
+            None if n.starts_with('$') => Err(self.unknown_sys(&file, line, n)),
+            None => Err(cerr(&file, line, format!("`{n}` is not declared"))),
+        }
+    }
+
+    /// `NAME[i, ...]`: an element (all indices given) or `NAME[]`, the whole array.
+    fn index_place(
+        &self,
+        ctx: &mut Ctx,
+        e: &ast::Expr,
+        b: &ast::Expr,
+        idx: &[ast::Expr],
+        write: bool,
+    ) -> Result<(Place, Type)> {
+        let file = ctx.file.clone();
+        let (mut p, ty) = self.place_inner(ctx, b, write)?;
+        let Type::Array(elem, dims) = ty else {
+            return Err(cerr(&file, e.line, format!("`{}` is not an array", p.name)));
+        };
+        if idx.is_empty() {
+            // `NAME[]`: the whole array (a string, or an array argument such
+            // as SET_KRLMSG's parameters; `assign` refuses assigning one).
+            return Ok((p, Type::Array(elem, dims)));
+        }
+        if idx.len() != dims.len() {
+            return Err(cerr(
+                &file,
+                e.line,
+                format!(
+                    "`{}` has {} dimension(s), {} index(es) given",
+                    p.name,
+                    dims.len(),
+                    idx.len()
+                ),
+            ));
+        }
+        let mut xs = vec![];
+        for i in idx {
+            xs.push(self.expr_to(ctx, i, &Type::Int, e.line)?);
+        }
+        if matches!(p.root, Root::Dyn(_)) {
+            if !p.steps.is_empty() {
+                return Err(cerr(&file, e.line, "unsupported access"));
+            }
+        } else if dims.contains(&0) {
+            // Array parameter of any length: the length is known only when running.
+        }
+        p.steps.push(Step::Index(xs, dims));
+        Ok((p, *elem))
     }
 
     /// The place of an analog SIGNAL: the REAL `$ANOUT[ch]` of the system data list.
