@@ -2582,140 +2582,160 @@ impl<'a> Checker<'a> {
                 Type::EnumLit(n.clone()),
             ),
             ExprKind::Aggregate(ty, items) => {
-                let s = match (ty, want) {
-                    (Some(n), _) => match self.types.named(n) {
-                        Some(Type::Struct(s)) => *s,
-                        _ => {
-                            return Err(cerr(
-                                &file,
-                                line,
-                                format!("`{n}` is not a structure type"),
-                            ));
-                        }
-                    },
-                    (None, Some(Type::Struct(s))) => *s,
-                    (None, _) => {
-                        return Err(cerr(
-                            &file,
-                            line,
-                            "the type of this aggregate is not known here; write {TYPE: ...}",
-                        ));
-                    }
-                };
-                (self.aggregate(ctx, items, s, line)?, Type::Struct(s))
+                self.aggregate_expr(ctx, ty.as_deref(), items, want, line)?
             }
-            ExprKind::Name(_) | ExprKind::Index(..) | ExprKind::Field(..) => {
-                // A field of a function result is not a place.
-                if let ExprKind::Field(b, f) = &e.kind
-                    && matches!(b.kind, ExprKind::Call(..))
-                {
-                    let (x, t) = self.expr(ctx, b, None)?;
-                    let Type::Struct(s) = t else {
-                        return Err(cerr(
-                            &file,
-                            line,
-                            format!("{} is not a structure", self.show(&t)),
-                        ));
-                    };
-                    let sd = &self.types.structs[s];
-                    let i = sd.field(f).ok_or_else(|| {
-                        cerr(&file, line, format!("{} has no component `{f}`", sd.name))
-                    })?;
-                    return Ok((E::Field(Box::new(x), i), sd.fields[i].1.clone()));
-                }
-                let (p, t) = self.place(ctx, e, false)?;
-                (E::Load(Box::new(p)), t)
-            }
+            ExprKind::Name(_) | ExprKind::Index(..) | ExprKind::Field(..) => self.load(ctx, e)?,
             ExprKind::Call(name, args) => self.call(ctx, name, args, line, true)?,
-            ExprKind::Unary(op, x) => {
-                let (x, t) = self.expr(ctx, x, None)?;
-                let ok = match op {
-                    UnOp::Neg | UnOp::Plus => t.is_numeric(),
-                    UnOp::Not => t == Type::Bool,
-                    UnOp::BNot => matches!(t, Type::Int | Type::Char),
-                };
-                if !ok {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("operator {op:?} cannot be applied to {}", self.show(&t)),
-                    ));
-                }
-                let t = if *op == UnOp::BNot { Type::Int } else { t };
-                (E::Unary(*op, Box::new(x)), t)
-            }
+            ExprKind::Unary(op, x) => self.unary(ctx, *op, x, line)?,
             ExprKind::Omitted => {
                 return Err(cerr(&file, line, "an argument or index is missing here"));
             }
-            ExprKind::Binary(op, l, r) => {
-                // The operands of `:` are frames: an untyped aggregate there is a FRAME.
-                let frame = Type::Struct(types::FRAME);
-                let hint = (*op == BinOp::Geo).then_some(&frame);
-                let (lx, lt) = self.expr(ctx, l, hint)?;
-                let (rx, rt) = self.expr(ctx, r, hint)?;
-                let bad = || {
-                    cerr(
-                        &file,
-                        line,
-                        format!(
-                            "type mismatch: {} {} {}",
-                            self.show(&lt),
-                            op_text(*op),
-                            self.show(&rt)
-                        ),
-                    )
-                };
-                let num = lt.is_numeric() && rt.is_numeric();
-                let t = match op {
-                    BinOp::Add | BinOp::Sub | BinOp::Mul | BinOp::Div => {
-                        if !num {
-                            return Err(bad());
-                        }
-                        if lt == Type::Int && rt == Type::Int {
-                            Type::Int
-                        } else {
-                            Type::Real
-                        }
-                    }
-                    BinOp::And | BinOp::Or | BinOp::Exor => {
-                        if lt != Type::Bool || rt != Type::Bool {
-                            return Err(bad());
-                        }
-                        Type::Bool
-                    }
-                    BinOp::BAnd | BinOp::BOr | BinOp::BExor => {
-                        let ib = |t: &Type| matches!(t, Type::Int | Type::Char);
-                        if !ib(&lt) || !ib(&rt) {
-                            return Err(bad());
-                        }
-                        Type::Int
-                    }
-                    BinOp::Eq | BinOp::Ne => {
-                        let ok = num
-                            || (lt == rt && matches!(lt, Type::Bool | Type::Char | Type::Enum(_)))
-                            || self.enum_cmp(&lt, &rt)
-                            || self.enum_cmp(&rt, &lt);
-                        if !ok {
-                            return Err(bad());
-                        }
-                        Type::Bool
-                    }
-                    BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge => {
-                        if !(num || (lt == Type::Char && rt == Type::Char)) {
-                            return Err(bad());
-                        }
-                        Type::Bool
-                    }
-                    BinOp::Geo => {
-                        if !TypeTable::is_cartesian(&lt) || !TypeTable::is_cartesian(&rt) {
-                            return Err(bad());
-                        }
-                        rt.clone()
-                    }
-                };
-                (E::Bin(*op, Box::new(lx), Box::new(rx)), t)
-            }
+            ExprKind::Binary(op, l, r) => self.binary(ctx, *op, l, r, line)?,
         })
+    }
+
+    /// An aggregate `{TYPE: ...}`, or `{...}` where the context gives a structure type.
+    fn aggregate_expr(
+        &self,
+        ctx: &mut Ctx,
+        ty: Option<&str>,
+        items: &[(String, ast::Expr)],
+        want: Option<&Type>,
+        line: u32,
+    ) -> Result<(ir::Expr, Type)> {
+        let s = match (ty, want) {
+            (Some(n), _) => match self.types.named(n) {
+                Some(Type::Struct(s)) => *s,
+                _ => {
+                    return Err(cerr(
+                        &ctx.file,
+                        line,
+                        format!("`{n}` is not a structure type"),
+                    ));
+                }
+            },
+            (None, Some(Type::Struct(s))) => *s,
+            (None, _) => {
+                return Err(cerr(
+                    &ctx.file,
+                    line,
+                    "the type of this aggregate is not known here; write {TYPE: ...}",
+                ));
+            }
+        };
+        Ok((self.aggregate(ctx, items, s, line)?, Type::Struct(s)))
+    }
+
+    /// The value of a name, element or component (a place read), or a component of a
+    /// function result (not a place).
+    fn load(&self, ctx: &mut Ctx, e: &ast::Expr) -> Result<(ir::Expr, Type)> {
+        use ir::Expr as E;
+        let line = e.line;
+        if let ExprKind::Field(b, f) = &e.kind
+            && matches!(b.kind, ExprKind::Call(..))
+        {
+            let (x, t) = self.expr(ctx, b, None)?;
+            let Type::Struct(s) = t else {
+                return Err(cerr(
+                    &ctx.file,
+                    line,
+                    format!("{} is not a structure", self.show(&t)),
+                ));
+            };
+            let sd = &self.types.structs[s];
+            let i = sd.field(f).ok_or_else(|| {
+                cerr(
+                    &ctx.file,
+                    line,
+                    format!("{} has no component `{f}`", sd.name),
+                )
+            })?;
+            return Ok((E::Field(Box::new(x), i), sd.fields[i].1.clone()));
+        }
+        let (p, t) = self.place(ctx, e, false)?;
+        Ok((E::Load(Box::new(p)), t))
+    }
+
+    /// A unary operation and its type.
+    fn unary(&self, ctx: &mut Ctx, op: UnOp, x: &ast::Expr, line: u32) -> Result<(ir::Expr, Type)> {
+        let (x, t) = self.expr(ctx, x, None)?;
+        let ok = match op {
+            UnOp::Neg | UnOp::Plus => t.is_numeric(),
+            UnOp::Not => t == Type::Bool,
+            UnOp::BNot => matches!(t, Type::Int | Type::Char),
+        };
+        if !ok {
+            return Err(cerr(
+                &ctx.file,
+                line,
+                format!("operator {op:?} cannot be applied to {}", self.show(&t)),
+            ));
+        }
+        let t = if op == UnOp::BNot { Type::Int } else { t };
+        Ok((ir::Expr::Unary(op, Box::new(x)), t))
+    }
+
+    /// A binary operation: both operands, then the result type of the operator.
+    fn binary(
+        &self,
+        ctx: &mut Ctx,
+        op: BinOp,
+        l: &ast::Expr,
+        r: &ast::Expr,
+        line: u32,
+    ) -> Result<(ir::Expr, Type)> {
+        // The operands of `:` are frames: an untyped aggregate there is a FRAME.
+        let frame = Type::Struct(types::FRAME);
+        let hint = (op == BinOp::Geo).then_some(&frame);
+        let (lx, lt) = self.expr(ctx, l, hint)?;
+        let (rx, rt) = self.expr(ctx, r, hint)?;
+        let Some(t) = self.binary_type(op, &lt, &rt) else {
+            return Err(cerr(
+                &ctx.file,
+                line,
+                format!(
+                    "type mismatch: {} {} {}",
+                    self.show(&lt),
+                    op_text(op),
+                    self.show(&rt)
+                ),
+            ));
+        };
+        Ok((ir::Expr::Bin(op, Box::new(lx), Box::new(rx)), t))
+    }
+
+    /// The result type of `lt op rt`, or None when the operator does not apply.
+    fn binary_type(&self, op: BinOp, lt: &Type, rt: &Type) -> Option<Type> {
+        let num = lt.is_numeric() && rt.is_numeric();
+        match op {
+            BinOp::Add | BinOp::Sub | BinOp::Mul | BinOp::Div => num.then(|| {
+                if *lt == Type::Int && *rt == Type::Int {
+                    Type::Int
+                } else {
+                    Type::Real
+                }
+            }),
+            BinOp::And | BinOp::Or | BinOp::Exor => {
+                (*lt == Type::Bool && *rt == Type::Bool).then_some(Type::Bool)
+            }
+            BinOp::BAnd | BinOp::BOr | BinOp::BExor => {
+                let ib = |t: &Type| matches!(t, Type::Int | Type::Char);
+                (ib(lt) && ib(rt)).then_some(Type::Int)
+            }
+            BinOp::Eq | BinOp::Ne => {
+                let ok = num
+                    || (lt == rt && matches!(lt, Type::Bool | Type::Char | Type::Enum(_)))
+                    || self.enum_cmp(lt, rt)
+                    || self.enum_cmp(rt, lt);
+                ok.then_some(Type::Bool)
+            }
+            BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge => {
+                (num || (*lt == Type::Char && *rt == Type::Char)).then_some(Type::Bool)
+            }
+            BinOp::Geo => {
+                (TypeTable::is_cartesian(lt) && TypeTable::is_cartesian(rt)).then(|| rt.clone())
+            }
+        }
     }
 
     fn enum_cmp(&self, a: &Type, b: &Type) -> bool {
@@ -2741,42 +2761,7 @@ impl<'a> Checker<'a> {
         let file = ctx.file.clone();
         check_name(&file, line, name)?;
         match self.lookup(ctx, name) {
-            Some(Name::Routine(r)) => {
-                let sig = &self.sigs[r];
-                if value && sig.ret.is_none() {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("`{name}` is a DEF routine and returns no value"),
-                    ));
-                }
-                if !value && sig.ret.is_some() {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("`{name}` is a function (DEFFCT); use its value"),
-                    ));
-                }
-                if args.len() != sig.params.len() {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!(
-                            "`{name}` takes {} argument(s), {} given",
-                            sig.params.len(),
-                            args.len()
-                        ),
-                    ));
-                }
-                let params: Vec<(Mode, PType)> = sig
-                    .params
-                    .iter()
-                    .map(|(m, t)| (*m, PType::Of(t.clone())))
-                    .collect();
-                let a = self.args(ctx, name, &params, args, line)?;
-                let ret = sig.ret.clone().unwrap_or(Type::Bool);
-                return Ok((ir::Expr::Call(r, a), ret));
-            }
+            Some(Name::Routine(r)) => return self.routine_call(ctx, r, name, args, line, value),
             Some(Name::Var(..) | Name::Signal(..) | Name::Analog(_)) => {
                 return Err(cerr(
                     &file,
@@ -2790,34 +2775,7 @@ impl<'a> Checker<'a> {
             return self.builtin(ctx, *b, name, args, line);
         }
         if let Some(sig) = self.externals.get(name) {
-            if value && sig.ret.is_none() {
-                return Err(cerr(&file, line, format!("`{name}` returns no value")));
-            }
-            if let Some(k) = args.iter().position(|a| a.kind == ExprKind::Omitted) {
-                return Err(cerr(
-                    &file,
-                    line,
-                    format!(
-                        "argument {} of `{name}` cannot be left out (only KRL routines take omitted arguments)",
-                        k + 1
-                    ),
-                ));
-            }
-            if args.len() < sig.required || args.len() > sig.params.len() {
-                return Err(cerr(
-                    &file,
-                    line,
-                    format!(
-                        "`{name}` takes {}..{} argument(s), {} given",
-                        sig.required,
-                        sig.params.len(),
-                        args.len()
-                    ),
-                ));
-            }
-            let a = self.args(ctx, name, &sig.params[..args.len()], args, line)?;
-            let ret = sig.ret.clone().unwrap_or(Type::Bool);
-            return Ok((ir::Expr::External(Arc::from(name), a), ret));
+            return self.external_call(ctx, sig, name, args, line, value);
         }
         if self.ext_names.is_some_and(|x| x.contains(name)) {
             return Err(cerr(
@@ -2831,6 +2789,96 @@ impl<'a> Checker<'a> {
             line,
             format!("routine `{name}` is not declared"),
         ))
+    }
+
+    /// A call of KRL routine `r`: a DEFFCT where a value is used, a DEF where not, every
+    /// parameter given (or explicitly omitted).
+    fn routine_call(
+        &self,
+        ctx: &mut Ctx,
+        r: usize,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+        value: bool,
+    ) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        let sig = &self.sigs[r];
+        if value && sig.ret.is_none() {
+            return Err(cerr(
+                &file,
+                line,
+                format!("`{name}` is a DEF routine and returns no value"),
+            ));
+        }
+        if !value && sig.ret.is_some() {
+            return Err(cerr(
+                &file,
+                line,
+                format!("`{name}` is a function (DEFFCT); use its value"),
+            ));
+        }
+        if args.len() != sig.params.len() {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "`{name}` takes {} argument(s), {} given",
+                    sig.params.len(),
+                    args.len()
+                ),
+            ));
+        }
+        let params: Vec<(Mode, PType)> = sig
+            .params
+            .iter()
+            .map(|(m, t)| (*m, PType::Of(t.clone())))
+            .collect();
+        let a = self.args(ctx, name, &params, args, line)?;
+        let ret = sig.ret.clone().unwrap_or(Type::Bool);
+        Ok((ir::Expr::Call(r, a), ret))
+    }
+
+    /// A call of a host function: none omitted, between its required and its full
+    /// number of arguments.
+    fn external_call(
+        &self,
+        ctx: &mut Ctx,
+        sig: &ExtSig,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+        value: bool,
+    ) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        if value && sig.ret.is_none() {
+            return Err(cerr(&file, line, format!("`{name}` returns no value")));
+        }
+        if let Some(k) = args.iter().position(|a| a.kind == ExprKind::Omitted) {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "argument {} of `{name}` cannot be left out (only KRL routines take omitted arguments)",
+                    k + 1
+                ),
+            ));
+        }
+        if args.len() < sig.required || args.len() > sig.params.len() {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "`{name}` takes {}..{} argument(s), {} given",
+                    sig.required,
+                    sig.params.len(),
+                    args.len()
+                ),
+            ));
+        }
+        let a = self.args(ctx, name, &sig.params[..args.len()], args, line)?;
+        let ret = sig.ret.clone().unwrap_or(Type::Bool);
+        Ok((ir::Expr::External(Arc::from(name), a), ret))
     }
 
     fn args(
@@ -2921,7 +2969,6 @@ impl<'a> Checker<'a> {
         args: &[ast::Expr],
         line: u32,
     ) -> Result<(ir::Expr, Type)> {
-        use Mode::{In, Out};
         let file = ctx.file.clone();
         if let Some(k) = args.iter().position(|a| a.kind == ExprKind::Omitted) {
             return Err(cerr(
@@ -2933,15 +2980,52 @@ impl<'a> Checker<'a> {
                 ),
             ));
         }
+        let Some((params, ret)) = self.builtin_sig(b) else {
+            return match b {
+                Builtin::VarState => self.varstate(ctx, args, line),
+                Builtin::SWrite | Builtin::SRead | Builtin::CWrite => {
+                    self.formatted(ctx, b, name, args, line)
+                }
+                Builtin::Pulse => self.pulse(ctx, args, line),
+                Builtin::Abs => self.abs(ctx, args, line),
+                Builtin::InvPos => self.inv_pos(ctx, args, line),
+                // INVERSE, FORWARD: the rest of `builtin_sig`'s None.
+                _ => self.inverse_forward(ctx, b, name, args, line),
+            };
+        };
+        if args.len() != params.len() {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "`{name}` takes {} argument(s), {} given",
+                    params.len(),
+                    args.len()
+                ),
+            ));
+        }
+        let a = self.args(ctx, name, &params, args, line)?;
+        Ok((ir::Expr::Builtin(b, a), ret))
+    }
+
+    /// The parameters and result type of a built-in with a fixed signature; None for
+    /// those checked by their own rules (VARSTATE, SWRITE, SREAD, CWRITE, PULSE, ABS,
+    /// INV_POS, INVERSE, FORWARD).
+    fn builtin_sig(&self, b: Builtin) -> Option<(Vec<(Mode, PType)>, Type)> {
+        use Mode::{In, Out};
         let chars = PType::AnyChars;
         let real = PType::Of(Type::Real);
         let named = |n: &str| PType::Of(self.types.named(n).cloned().unwrap_or(Type::Bool));
-        let (params, ret): (Vec<(Mode, PType)>, Type) = match b {
-            Builtin::VarState => return self.varstate(ctx, args, line),
-            Builtin::SWrite | Builtin::SRead | Builtin::CWrite => {
-                return self.formatted(ctx, b, name, args, line);
-            }
-            Builtin::Pulse => return self.pulse(ctx, args, line),
+        Some(match b {
+            Builtin::VarState
+            | Builtin::SWrite
+            | Builtin::SRead
+            | Builtin::CWrite
+            | Builtin::Pulse
+            | Builtin::Abs
+            | Builtin::InvPos
+            | Builtin::Inverse
+            | Builtin::Forward => return None,
             Builtin::SetCdParams => (vec![(In, PType::Of(Type::Int))], Type::Bool),
             Builtin::SetKrlMsg => {
                 let par = self
@@ -2984,72 +3068,6 @@ impl<'a> Checker<'a> {
                 ],
                 Type::Int,
             ),
-            Builtin::Abs => {
-                if args.len() != 1 {
-                    return Err(cerr(&file, line, "ABS takes 1 argument"));
-                }
-                let (x, t) = self.expr(ctx, &args[0], None)?;
-                if !t.is_numeric() {
-                    return Err(cerr(&file, line, format!("ABS of {}", self.show(&t))));
-                }
-                return Ok((ir::Expr::Builtin(b, vec![Arg::In(x)]), t));
-            }
-            Builtin::InvPos => {
-                if args.len() != 1 {
-                    return Err(cerr(&file, line, "INV_POS takes 1 argument"));
-                }
-                let (x, t) = self.expr(ctx, &args[0], None)?;
-                if !TypeTable::is_cartesian(&t) {
-                    return Err(cerr(&file, line, format!("INV_POS of {}", self.show(&t))));
-                }
-                return Ok((ir::Expr::Builtin(b, vec![Arg::In(x)]), t));
-            }
-            Builtin::Inverse | Builtin::Forward => {
-                let n = if b == Builtin::Inverse { 3 } else { 2 };
-                if args.len() != n {
-                    return Err(cerr(&file, line, format!("`{name}` takes {n} arguments")));
-                }
-                let mut a = vec![];
-                let mut k = 0;
-                if b == Builtin::Inverse {
-                    let (x, t) = self.expr(ctx, &args[0], None)?;
-                    if !TypeTable::is_cartesian(&t) {
-                        return Err(cerr(
-                            &file,
-                            line,
-                            format!(
-                                "INVERSE needs a FRAME, POS or E6POS target, not {}",
-                                self.show(&t)
-                            ),
-                        ));
-                    }
-                    a.push(Arg::In(x));
-                    k = 1;
-                }
-                let (x, t) = self.expr(ctx, &args[k], None)?;
-                if !TypeTable::is_axis(&t) {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("`{name}` needs AXIS or E6AXIS axes, not {}", self.show(&t)),
-                    ));
-                }
-                a.push(Arg::In(x));
-                let out = self.args(
-                    ctx,
-                    name,
-                    &[(Out, PType::Of(Type::Int))],
-                    &args[k + 1..],
-                    line,
-                )?;
-                a.extend(out);
-                let ret = if b == Builtin::Inverse {
-                    types::E6AXIS
-                } else {
-                    types::E6POS
-                };
-                return Ok((ir::Expr::Builtin(b, a), Type::Struct(ret)));
-            }
             Builtin::Sqrt
             | Builtin::Sin
             | Builtin::Cos
@@ -3062,35 +3080,92 @@ impl<'a> Checker<'a> {
             Builtin::StrCopy => (vec![(Out, chars.clone()), (In, chars)], Type::Bool),
             Builtin::StrAdd => (vec![(Out, chars.clone()), (In, chars)], Type::Int),
             Builtin::StrComp => (
-                vec![
-                    (In, chars.clone()),
-                    (In, chars),
-                    (
-                        In,
-                        PType::Of(
-                            self.types
-                                .named("CASE_SENS_T")
-                                .cloned()
-                                .unwrap_or(Type::Bool),
-                        ),
-                    ),
-                ],
+                vec![(In, chars.clone()), (In, chars), (In, named("CASE_SENS_T"))],
                 Type::Bool,
             ),
-        };
-        if args.len() != params.len() {
+        })
+    }
+
+    /// `ABS(x)`: a number, of the argument's type.
+    fn abs(&self, ctx: &mut Ctx, args: &[ast::Expr], line: u32) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        if args.len() != 1 {
+            return Err(cerr(&file, line, "ABS takes 1 argument"));
+        }
+        let (x, t) = self.expr(ctx, &args[0], None)?;
+        if !t.is_numeric() {
+            return Err(cerr(&file, line, format!("ABS of {}", self.show(&t))));
+        }
+        Ok((ir::Expr::Builtin(Builtin::Abs, vec![Arg::In(x)]), t))
+    }
+
+    /// `INV_POS(p)`: a Cartesian position, of the argument's type.
+    fn inv_pos(&self, ctx: &mut Ctx, args: &[ast::Expr], line: u32) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        if args.len() != 1 {
+            return Err(cerr(&file, line, "INV_POS takes 1 argument"));
+        }
+        let (x, t) = self.expr(ctx, &args[0], None)?;
+        if !TypeTable::is_cartesian(&t) {
+            return Err(cerr(&file, line, format!("INV_POS of {}", self.show(&t))));
+        }
+        Ok((ir::Expr::Builtin(Builtin::InvPos, vec![Arg::In(x)]), t))
+    }
+
+    /// `INVERSE(target, axes, status)` (an E6AXIS) and `FORWARD(axes, status)` (an E6POS).
+    fn inverse_forward(
+        &self,
+        ctx: &mut Ctx,
+        b: Builtin,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+    ) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        let n = if b == Builtin::Inverse { 3 } else { 2 };
+        if args.len() != n {
+            return Err(cerr(&file, line, format!("`{name}` takes {n} arguments")));
+        }
+        let mut a = vec![];
+        let mut k = 0;
+        if b == Builtin::Inverse {
+            let (x, t) = self.expr(ctx, &args[0], None)?;
+            if !TypeTable::is_cartesian(&t) {
+                return Err(cerr(
+                    &file,
+                    line,
+                    format!(
+                        "INVERSE needs a FRAME, POS or E6POS target, not {}",
+                        self.show(&t)
+                    ),
+                ));
+            }
+            a.push(Arg::In(x));
+            k = 1;
+        }
+        let (x, t) = self.expr(ctx, &args[k], None)?;
+        if !TypeTable::is_axis(&t) {
             return Err(cerr(
                 &file,
                 line,
-                format!(
-                    "`{name}` takes {} argument(s), {} given",
-                    params.len(),
-                    args.len()
-                ),
+                format!("`{name}` needs AXIS or E6AXIS axes, not {}", self.show(&t)),
             ));
         }
-        let a = self.args(ctx, name, &params, args, line)?;
-        Ok((ir::Expr::Builtin(b, a), ret))
+        a.push(Arg::In(x));
+        let out = self.args(
+            ctx,
+            name,
+            &[(Mode::Out, PType::Of(Type::Int))],
+            &args[k + 1..],
+            line,
+        )?;
+        a.extend(out);
+        let ret = if b == Builtin::Inverse {
+            types::E6AXIS
+        } else {
+            types::E6POS
+        };
+        Ok((ir::Expr::Builtin(b, a), Type::Struct(ret)))
     }
 }
 
@@ -3166,9 +3241,7 @@ impl Checker<'_> {
         args: &[ast::Expr],
         line: u32,
     ) -> Result<(ir::Expr, Type)> {
-        use Mode::{In, Out};
         let file = ctx.file.clone();
-        let named = |n: &str| PType::Of(self.types.named(n).cloned().unwrap_or(Type::Bool));
         if args.len() < 4 {
             return Err(cerr(
                 &file,
@@ -3176,26 +3249,7 @@ impl Checker<'_> {
                 format!("`{name}` takes at least 4 arguments, {} given", args.len()),
             ));
         }
-        let fixed: Vec<(Mode, PType)> = match b {
-            Builtin::SWrite => vec![
-                (Out, PType::AnyChars),
-                (Out, named("STATE_T")),
-                (Out, PType::Of(Type::Int)),
-                (In, PType::AnyChars),
-            ],
-            Builtin::SRead => vec![
-                (In, PType::AnyChars),
-                (Out, named("STATE_T")),
-                (Out, PType::Of(Type::Int)),
-                (In, PType::AnyChars),
-            ],
-            _ => vec![
-                (In, PType::Of(Type::Int)),
-                (Out, named("STATE_T")),
-                (In, named("MODUS_T")),
-                (In, PType::AnyChars),
-            ],
-        };
+        let fixed = self.formatted_fixed(b);
         let mut out = self.args(ctx, name, &fixed, &args[..4], line)?;
         // SREAD's targets by kind (I INT, R REAL, B BOOL, C CHAR, A CHAR array), handed
         // to the interpreter as a last argument: an invalid target has no type of its own.
@@ -3243,34 +3297,72 @@ impl Checker<'_> {
                 kinds.as_str(),
             )))));
         }
-        if let (
-            Builtin::SWrite | Builtin::SRead,
-            Some(ast::Expr {
-                kind: ExprKind::Str(f),
-                ..
-            }),
-        ) = (b, args.get(3))
-        {
-            let n = crate::interp::format_slots(f)
-                .map_err(|m| cerr(&file, line, format!("`{name}` format: {m}")))?;
-            if n != args.len() - 4 {
-                return Err(cerr(
-                    &file,
-                    line,
-                    format!(
-                        "`{name}`: the format has {n} field(s), {} value(s) given",
-                        args.len() - 4
-                    ),
-                ));
-            }
-        }
+        format_fields(&file, b, name, args, line)?;
         Ok((ir::Expr::Builtin(b, out), Type::Bool))
+    }
+
+    /// The four fixed parameters of SWRITE, SREAD and CWRITE.
+    fn formatted_fixed(&self, b: Builtin) -> Vec<(Mode, PType)> {
+        use Mode::{In, Out};
+        let named = |n: &str| PType::Of(self.types.named(n).cloned().unwrap_or(Type::Bool));
+        match b {
+            Builtin::SWrite => vec![
+                (Out, PType::AnyChars),
+                (Out, named("STATE_T")),
+                (Out, PType::Of(Type::Int)),
+                (In, PType::AnyChars),
+            ],
+            Builtin::SRead => vec![
+                (In, PType::AnyChars),
+                (Out, named("STATE_T")),
+                (Out, PType::Of(Type::Int)),
+                (In, PType::AnyChars),
+            ],
+            _ => vec![
+                (In, PType::Of(Type::Int)),
+                (Out, named("STATE_T")),
+                (In, named("MODUS_T")),
+                (In, PType::AnyChars),
+            ],
+        }
     }
 
     fn formattable(&self, t: &Type) -> bool {
         matches!(t, Type::Int | Type::Real | Type::Bool | Type::Char)
             || matches!(t, Type::Array(e, d) if **e == Type::Char && d.len() == 1)
     }
+}
+
+/// SWRITE and SREAD with a literal format: its fields match the values given.
+fn format_fields(
+    file: &Arc<str>,
+    b: Builtin,
+    name: &str,
+    args: &[ast::Expr],
+    line: u32,
+) -> Result<()> {
+    if let (
+        Builtin::SWrite | Builtin::SRead,
+        Some(ast::Expr {
+            kind: ExprKind::Str(f),
+            ..
+        }),
+    ) = (b, args.get(3))
+    {
+        let n = crate::interp::format_slots(f)
+            .map_err(|m| cerr(file, line, format!("`{name}` format: {m}")))?;
+        if n != args.len() - 4 {
+            return Err(cerr(
+                file,
+                line,
+                format!(
+                    "`{name}`: the format has {n} field(s), {} value(s) given",
+                    args.len() - 4
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn op_text(op: BinOp) -> &'static str {
