@@ -448,54 +448,12 @@ impl Program {
         opts: LoadOptions,
         keep_bodies: bool,
     ) -> Result<Builder> {
-        use rayon::prelude::*;
         let mut b = Builder::new();
         b.keep_bodies = keep_bodies;
         b.strict = opts.strict;
         b.externals(externals)?;
-        let sys_file: Arc<str> = Arc::from("$system.dat");
-        let sys_ast = parse(&sys_file, SYSTEM_DAT)?;
-        let mut parsed = vec![Parsed {
-            file: sys_file,
-            module: b.module("$SYSTEM"),
-            ast: sys_ast,
-        }];
-        let user_modules: Vec<String> = sources
-            .iter()
-            .filter_map(|(name, _)| {
-                Path::new(name)
-                    .file_stem()
-                    .map(|f| f.to_string_lossy().to_ascii_uppercase())
-            })
-            .collect();
-        for (name, text) in SYSTEM_SRC {
-            let stem = name.trim_end_matches(".src").to_ascii_uppercase();
-            if user_modules.contains(&stem) {
-                continue;
-            }
-            let file: Arc<str> = Arc::from(format!("$system/{name}").as_str());
-            let ast = parse(&file, text)?;
-            parsed.push(Parsed {
-                file,
-                module: b.module(&stem),
-                ast,
-            });
-        }
-        // Parsing needs nothing but the file's text; largest files first, so that the
-        // two cores finish together.
-        let mut order: Vec<usize> = (0..sources.len()).collect();
-        order.sort_by_key(|&i| std::cmp::Reverse(sources[i].1.len()));
-        let mut asts: Vec<(usize, Arc<str>, Result<ast::File>)> = order
-            .par_iter()
-            .map(|&i| {
-                let (name, text) = sources[i];
-                let file: Arc<str> = Arc::from(name);
-                let ast = parse(&file, text);
-                (i, file, ast)
-            })
-            .collect();
-        asts.sort_unstable_by_key(|(i, ..)| *i);
-        for (s, (_, file, ast)) in sources.iter().zip(asts) {
+        let mut parsed = b.system_files(sources)?;
+        for (s, (_, file, ast)) in sources.iter().zip(parse_parallel(sources)) {
             let base = Path::new(s.0)
                 .file_name()
                 .map(|f| f.to_string_lossy().to_string())
@@ -505,41 +463,7 @@ impl Program {
                 None => (base.to_ascii_uppercase(), String::new()),
             };
             let ast = ast?;
-            match ext.as_str() {
-                "src" if ast.data.is_some() => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "a .src file holds DEF routines, not DEFDAT",
-                    ));
-                }
-                "sub" if ast.data.is_some() => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "a .sub (submit) file holds DEF routines, not DEFDAT",
-                    ));
-                }
-                "dat" if !ast.routines.is_empty() => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "a .dat file holds a DEFDAT, not routines",
-                    ));
-                }
-                "src" | "dat" | "sub" => {}
-                _ => {
-                    return Err(Error::new(
-                        ErrorKind::Check,
-                        &file,
-                        1,
-                        "KRL files end in .src, .sub or .dat",
-                    ));
-                }
-            }
+            check_file_kind(&file, &ext, &ast)?;
             let module = b.module(&stem);
             parsed.push(Parsed { file, module, ast });
         }
@@ -623,6 +547,94 @@ impl Program {
                 })
                 .collect(),
         }
+    }
+}
+
+impl Builder {
+    /// The built-in files: `$system.dat`, then each built-in `.src` the program does not
+    /// bring a file of the same name for.
+    fn system_files(&mut self, sources: &[(&str, &str)]) -> Result<Vec<Parsed>> {
+        let sys_file: Arc<str> = Arc::from("$system.dat");
+        let sys_ast = parse(&sys_file, SYSTEM_DAT)?;
+        let mut parsed = vec![Parsed {
+            file: sys_file,
+            module: self.module("$SYSTEM"),
+            ast: sys_ast,
+        }];
+        let user_modules: Vec<String> = sources
+            .iter()
+            .filter_map(|(name, _)| {
+                Path::new(name)
+                    .file_stem()
+                    .map(|f| f.to_string_lossy().to_ascii_uppercase())
+            })
+            .collect();
+        for (name, text) in SYSTEM_SRC {
+            let stem = name.trim_end_matches(".src").to_ascii_uppercase();
+            if user_modules.contains(&stem) {
+                continue;
+            }
+            let file: Arc<str> = Arc::from(format!("$system/{name}").as_str());
+            let ast = parse(&file, text)?;
+            parsed.push(Parsed {
+                file,
+                module: self.module(&stem),
+                ast,
+            });
+        }
+        Ok(parsed)
+    }
+}
+
+/// Parse the program's files on rayon's pool, returned in the order given (index, file
+/// name, syntax tree or error).
+fn parse_parallel(sources: &[(&str, &str)]) -> Vec<(usize, Arc<str>, Result<ast::File>)> {
+    use rayon::prelude::*;
+    // Parsing needs nothing but the file's text; largest files first, so that the
+    // two cores finish together.
+    let mut order: Vec<usize> = (0..sources.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(sources[i].1.len()));
+    let mut asts: Vec<(usize, Arc<str>, Result<ast::File>)> = order
+        .par_iter()
+        .map(|&i| {
+            let (name, text) = sources[i];
+            let file: Arc<str> = Arc::from(name);
+            let ast = parse(&file, text);
+            (i, file, ast)
+        })
+        .collect();
+    asts.sort_unstable_by_key(|(i, ..)| *i);
+    asts
+}
+
+/// Refuse a file whose extension (lower-case) does not fit its contents.
+fn check_file_kind(file: &Arc<str>, ext: &str, ast: &ast::File) -> Result<()> {
+    match ext {
+        "src" if ast.data.is_some() => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "a .src file holds DEF routines, not DEFDAT",
+        )),
+        "sub" if ast.data.is_some() => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "a .sub (submit) file holds DEF routines, not DEFDAT",
+        )),
+        "dat" if !ast.routines.is_empty() => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "a .dat file holds a DEFDAT, not routines",
+        )),
+        "src" | "dat" | "sub" => Ok(()),
+        _ => Err(Error::new(
+            ErrorKind::Check,
+            file,
+            1,
+            "KRL files end in .src, .sub or .dat",
+        )),
     }
 }
 
@@ -963,6 +975,24 @@ impl Builder {
 
     fn build(&mut self, parsed: &[Parsed]) -> Result<()> {
         // 1. Types.
+        self.add_types(parsed)?;
+        // 2. Data lists.
+        for p in parsed {
+            if let Some(d) = &p.ast.data {
+                self.data_list(p, d)?;
+            }
+        }
+        // 3. Routine signatures.
+        for p in parsed {
+            self.signatures(p)?;
+        }
+        self.routines = (0..self.sigs.len()).map(|_| None).collect();
+        // 4. Bodies.
+        self.bodies(parsed)
+    }
+
+    /// Step 1 of [`Builder::build`]: the types of every data list and routine.
+    fn add_types(&mut self, parsed: &[Parsed]) -> Result<()> {
         for p in parsed {
             if let Some(d) = &p.ast.data {
                 for t in &d.types {
@@ -975,232 +1005,232 @@ impl Builder {
                 }
             }
         }
-        // 2. Data lists.
-        for p in parsed {
-            let Some(d) = &p.ast.data else { continue };
-            check_name(&p.file, d.line, &d.name)?;
-            if d.name != self.modules[p.module].name
-                && is_module_ident(&self.modules[p.module].name)
-            {
+        Ok(())
+    }
+
+    /// Step 2 of [`Builder::build`]: one data list's name, signals, variables and
+    /// initialisations.
+    fn data_list(&mut self, p: &Parsed, d: &ast::DataList) -> Result<()> {
+        check_name(&p.file, d.line, &d.name)?;
+        if d.name != self.modules[p.module].name && is_module_ident(&self.modules[p.module].name) {
+            return Err(cerr(
+                &p.file,
+                d.line,
+                format!(
+                    "DEFDAT `{}` is not named like its file (`{}`)",
+                    d.name, self.modules[p.module].name
+                ),
+            ));
+        }
+        // A system data list (`$CONFIG`, `$MACHINE`, ...) declares global names.
+        let system_list = d.name.starts_with('$');
+        for sg in &d.signals {
+            if sg.global && !d.public && !system_list {
                 return Err(cerr(
                     &p.file,
-                    d.line,
+                    sg.line,
+                    "GLOBAL SIGNAL needs a PUBLIC data list (DEFDAT name PUBLIC)",
+                ));
+            }
+            let sym = signal_sym(&p.file, sg)?;
+            self.declare(
+                &p.file,
+                p.module,
+                sg.global || system_list,
+                &sg.name,
+                sg.line,
+                sym,
+            )?;
+        }
+        for decl in &d.decls {
+            if decl.global && !d.public && !system_list {
+                return Err(cerr(
+                    &p.file,
+                    decl.line,
+                    "GLOBAL data needs a PUBLIC data list (DEFDAT name PUBLIC)",
+                ));
+            }
+            self.data_decl(p, decl, decl.global || system_list)?;
+        }
+        for (target, value, line) in &d.inits {
+            self.data_init(p, target, value, *line)?;
+        }
+        Ok(())
+    }
+
+    /// One declaration of a data list: a global slot and initial value per item.
+    fn data_decl(&mut self, p: &Parsed, decl: &ast::Decl, global: bool) -> Result<()> {
+        let ty0 = self.resolve_type(&p.file, &decl.ty, &None)?;
+        for it in &decl.items {
+            let ty = match &it.dims {
+                None => ty0.clone(),
+                Some(d) if d.contains(&0) => {
+                    return Err(cerr(&p.file, it.line, "a data list array needs a size"));
+                }
+                Some(d) => Type::Array(Box::new(ty0.clone()), d.clone()),
+            };
+            let slot = self.globals.len();
+            self.declare(
+                &p.file,
+                p.module,
+                global,
+                &it.name,
+                it.line,
+                Sym::Global(slot),
+            )?;
+            let mut v = Value::fresh(&ty, &self.types);
+            if let Some(init) = &it.init {
+                let c = self.checker();
+                let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
+                let e = c.expr_to(&mut ctx, init, &ty, it.line)?;
+                let iv = const_eval(&e).ok_or_else(|| {
+                    cerr(
+                        &p.file,
+                        it.line,
+                        format!("initial value of `{}` is not a constant", it.name),
+                    )
+                })?;
+                merge(&mut v, iv);
+            } else if decl.constant && it.dims.is_none() {
+                // A CONST array may be filled element by element below.
+                return Err(cerr(
+                    &p.file,
+                    it.line,
+                    format!("CONST `{}` needs a value", it.name),
+                ));
+            }
+            self.globals.push(GlobalVar {
+                name: it.name.clone(),
+                ty,
+                writable: !decl.constant,
+            });
+            self.init.push(v);
+        }
+        Ok(())
+    }
+
+    /// One initialisation of a data list (`target = value`, after the declarations).
+    fn data_init(
+        &mut self,
+        p: &Parsed,
+        target: &ast::Expr,
+        value: &ast::Expr,
+        line: u32,
+    ) -> Result<()> {
+        let c = self.checker();
+        let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
+        // An initialisation, not a write: CONST arrays are filled this way.
+        let (place, ty) = c.place(&mut ctx, target, false)?;
+        let e = c.expr_to(&mut ctx, value, &ty, line)?;
+        let v =
+            const_eval(&e).ok_or_else(|| cerr(&p.file, line, "initial value is not a constant"))?;
+        let Root::Global(slot) = place.root else {
+            return Err(cerr(
+                &p.file,
+                line,
+                "only data list variables can be initialised here",
+            ));
+        };
+        let InitPath { idx, row } = init_path(&p.file, line, &place.steps)?;
+        let mut slotv = &mut self.init[slot];
+        for i in idx {
+            slotv = match slotv {
+                Value::Struct(f) | Value::Array(f) => &mut f[i],
+                _ => return Err(cerr(&p.file, line, "not a structure or array")),
+            };
+        }
+        if let Some((start, len)) = row {
+            let (Value::Array(dst), Value::Array(src)) = (slotv, &v) else {
+                return Err(cerr(&p.file, line, "a row takes a CHAR string"));
+            };
+            let Some(d) = dst.get_mut(start..start + len) else {
+                return Err(cerr(&p.file, line, "index out of range"));
+            };
+            for (dv, sv) in d.iter_mut().zip(src.iter()) {
+                merge(dv, sv.clone());
+            }
+            return Ok(());
+        }
+        merge(slotv, v);
+        Ok(())
+    }
+
+    /// Step 3 of [`Builder::build`]: the signatures of a file's routines and its `EXT`
+    /// names.
+    fn signatures(&mut self, p: &Parsed) -> Result<()> {
+        for (k, r) in p.ast.routines.iter().enumerate() {
+            self.routine_sig(p, k, r)?;
+        }
+        for (name, line) in p
+            .ast
+            .exts
+            .iter()
+            .chain(p.ast.data.iter().flat_map(|d| d.exts.iter()))
+        {
+            check_name(&p.file, *line, name)?;
+            self.ext_names.insert(name.clone());
+        }
+        Ok(())
+    }
+
+    /// Declare the `k`-th routine of a file and record its signature.
+    fn routine_sig(&mut self, p: &Parsed, k: usize, r: &ast::Routine) -> Result<()> {
+        let id = self.sigs.len();
+        let modname = self.modules[p.module].name.clone();
+        // The first routine is the module's main routine, callable from other
+        // modules; controllers run it whatever its name (ROS-I's `ros_rsi.src`
+        // holds `DEF RSI_AxisCorr`).
+        let _ = is_module_ident(&modname);
+        let global = r.global || k == 0;
+        self.declare(&p.file, p.module, global, &r.name, r.line, Sym::Routine(id))?;
+        let mut params = vec![];
+        for prm in &r.params {
+            check_name(&p.file, prm.line, &prm.name)?;
+            let decl = r
+                .decls
+                .iter()
+                .find_map(|d| d.items.iter().find(|i| i.name == prm.name).map(|i| (d, i)));
+            let Some((d, item)) = decl else {
+                return Err(cerr(
+                    &p.file,
+                    prm.line,
+                    format!("parameter `{}` has no declaration", prm.name),
+                ));
+            };
+            let ty = self.resolve_type(&p.file, &d.ty, &item.dims)?;
+            if prm.array != matches!(ty, Type::Array(..)) {
+                return Err(cerr(
+                    &p.file,
+                    prm.line,
                     format!(
-                        "DEFDAT `{}` is not named like its file (`{}`)",
-                        d.name, self.modules[p.module].name
+                        "parameter `{}`: `[]` and its declaration disagree",
+                        prm.name
                     ),
                 ));
             }
-            // A system data list (`$CONFIG`, `$MACHINE`, ...) declares global names.
-            let system_list = d.name.starts_with('$');
-            for sg in &d.signals {
-                if sg.global && !d.public && !system_list {
-                    return Err(cerr(
-                        &p.file,
-                        sg.line,
-                        "GLOBAL SIGNAL needs a PUBLIC data list (DEFDAT name PUBLIC)",
-                    ));
-                }
-                let sym = signal_sym(&p.file, sg)?;
-                self.declare(
-                    &p.file,
-                    p.module,
-                    sg.global || system_list,
-                    &sg.name,
-                    sg.line,
-                    sym,
-                )?;
-            }
-            for decl in &d.decls {
-                if decl.global && !d.public && !system_list {
-                    return Err(cerr(
-                        &p.file,
-                        decl.line,
-                        "GLOBAL data needs a PUBLIC data list (DEFDAT name PUBLIC)",
-                    ));
-                }
-                let ty0 = self.resolve_type(&p.file, &decl.ty, &None)?;
-                for it in &decl.items {
-                    let ty = match &it.dims {
-                        None => ty0.clone(),
-                        Some(d) if d.contains(&0) => {
-                            return Err(cerr(&p.file, it.line, "a data list array needs a size"));
-                        }
-                        Some(d) => Type::Array(Box::new(ty0.clone()), d.clone()),
-                    };
-                    let slot = self.globals.len();
-                    self.declare(
-                        &p.file,
-                        p.module,
-                        decl.global || system_list,
-                        &it.name,
-                        it.line,
-                        Sym::Global(slot),
-                    )?;
-                    let mut v = Value::fresh(&ty, &self.types);
-                    if let Some(init) = &it.init {
-                        let c = self.checker();
-                        let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
-                        let e = c.expr_to(&mut ctx, init, &ty, it.line)?;
-                        let iv = const_eval(&e).ok_or_else(|| {
-                            cerr(
-                                &p.file,
-                                it.line,
-                                format!("initial value of `{}` is not a constant", it.name),
-                            )
-                        })?;
-                        merge(&mut v, iv);
-                    } else if decl.constant && it.dims.is_none() {
-                        // A CONST array may be filled element by element below.
-                        return Err(cerr(
-                            &p.file,
-                            it.line,
-                            format!("CONST `{}` needs a value", it.name),
-                        ));
-                    }
-                    self.globals.push(GlobalVar {
-                        name: it.name.clone(),
-                        ty,
-                        writable: !decl.constant,
-                    });
-                    self.init.push(v);
-                }
-            }
-            for (target, value, line) in &d.inits {
-                let c = self.checker();
-                let mut ctx = c.ctx(p.module, p.file.clone(), None, false);
-                // An initialisation, not a write: CONST arrays are filled this way.
-                let (place, ty) = c.place(&mut ctx, target, false)?;
-                let e = c.expr_to(&mut ctx, value, &ty, *line)?;
-                let v = const_eval(&e)
-                    .ok_or_else(|| cerr(&p.file, *line, "initial value is not a constant"))?;
-                let Root::Global(slot) = place.root else {
-                    return Err(cerr(
-                        &p.file,
-                        *line,
-                        "only data list variables can be initialised here",
-                    ));
-                };
-                let mut idx = vec![];
-                // `NAME[i,]="text"`: a row of a CHAR array (first element, length), as
-                // `$config.dat` names its tools and bases (`TOOL_NAME[1,]="Tool_1"`).
-                let mut row = None;
-                for st in &place.steps {
-                    match st {
-                        Step::Field(i) => idx.push(*i),
-                        Step::Row(es, dims) => {
-                            let mut ix: Vec<i64> = es
-                                .iter()
-                                .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
-                                .collect::<Option<_>>()
-                                .ok_or_else(|| cerr(&p.file, *line, "index is not a constant"))?;
-                            ix.push(1);
-                            let start = flat_index(&ix, dims)
-                                .ok_or_else(|| cerr(&p.file, *line, "index out of range"))?;
-                            row = Some((start, dims[dims.len() - 1]));
-                        }
-                        Step::Index(es, dims) => {
-                            let ix: Option<Vec<i64>> = es
-                                .iter()
-                                .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
-                                .collect();
-                            let ix =
-                                ix.ok_or_else(|| cerr(&p.file, *line, "index is not a constant"))?;
-                            idx.push(
-                                flat_index(&ix, dims)
-                                    .ok_or_else(|| cerr(&p.file, *line, "index out of range"))?,
-                            );
-                        }
-                    }
-                }
-                let mut slotv = &mut self.init[slot];
-                for i in idx {
-                    slotv = match slotv {
-                        Value::Struct(f) | Value::Array(f) => &mut f[i],
-                        _ => return Err(cerr(&p.file, *line, "not a structure or array")),
-                    };
-                }
-                if let Some((start, len)) = row {
-                    let (Value::Array(dst), Value::Array(src)) = (slotv, &v) else {
-                        return Err(cerr(&p.file, *line, "a row takes a CHAR string"));
-                    };
-                    let Some(d) = dst.get_mut(start..start + len) else {
-                        return Err(cerr(&p.file, *line, "index out of range"));
-                    };
-                    for (dv, sv) in d.iter_mut().zip(src.iter()) {
-                        merge(dv, sv.clone());
-                    }
-                    continue;
-                }
-                merge(slotv, v);
-            }
+            params.push((prm.mode, ty));
         }
-        // 3. Routine signatures.
-        for p in parsed {
-            for (k, r) in p.ast.routines.iter().enumerate() {
-                let id = self.sigs.len();
-                let modname = self.modules[p.module].name.clone();
-                // The first routine is the module's main routine, callable from other
-                // modules; controllers run it whatever its name (ROS-I's `ros_rsi.src`
-                // holds `DEF RSI_AxisCorr`).
-                let _ = is_module_ident(&modname);
-                let global = r.global || k == 0;
-                self.declare(&p.file, p.module, global, &r.name, r.line, Sym::Routine(id))?;
-                let mut params = vec![];
-                for prm in &r.params {
-                    check_name(&p.file, prm.line, &prm.name)?;
-                    let decl = r
-                        .decls
-                        .iter()
-                        .find_map(|d| d.items.iter().find(|i| i.name == prm.name).map(|i| (d, i)));
-                    let Some((d, item)) = decl else {
-                        return Err(cerr(
-                            &p.file,
-                            prm.line,
-                            format!("parameter `{}` has no declaration", prm.name),
-                        ));
-                    };
-                    let ty = self.resolve_type(&p.file, &d.ty, &item.dims)?;
-                    if prm.array != matches!(ty, Type::Array(..)) {
-                        return Err(cerr(
-                            &p.file,
-                            prm.line,
-                            format!(
-                                "parameter `{}`: `[]` and its declaration disagree",
-                                prm.name
-                            ),
-                        ));
-                    }
-                    params.push((prm.mode, ty));
+        let ret = match &r.ret {
+            None => None,
+            Some((t, dims)) => {
+                if dims.as_ref().is_some_and(|d| d.contains(&0)) {
+                    return Err(cerr(&p.file, t.line, "a DEFFCT array type needs a size"));
                 }
-                let ret = match &r.ret {
-                    None => None,
-                    Some((t, dims)) => {
-                        if dims.as_ref().is_some_and(|d| d.contains(&0)) {
-                            return Err(cerr(&p.file, t.line, "a DEFFCT array type needs a size"));
-                        }
-                        Some(self.resolve_type(&p.file, t, dims)?)
-                    }
-                };
-                self.sigs.push(RoutineSig {
-                    name: r.name.clone(),
-                    params,
-                    ret,
-                });
+                Some(self.resolve_type(&p.file, t, dims)?)
             }
-            for (name, line) in p
-                .ast
-                .exts
-                .iter()
-                .chain(p.ast.data.iter().flat_map(|d| d.exts.iter()))
-            {
-                check_name(&p.file, *line, name)?;
-                self.ext_names.insert(name.clone());
-            }
-        }
-        self.routines = (0..self.sigs.len()).map(|_| None).collect();
-        // 4. Bodies: each routine on its own (rayon's pool), against the names and
-        // signatures above; the first error and the warnings in the order of the files.
+        };
+        self.sigs.push(RoutineSig {
+            name: r.name.clone(),
+            params,
+            ret,
+        });
+        Ok(())
+    }
+
+    /// Step 4 of [`Builder::build`]: each routine's body on its own (rayon's pool),
+    /// against the names and signatures above; the first error and the warnings in the
+    /// order of the files.
+    fn bodies(&mut self, parsed: &[Parsed]) -> Result<()> {
         use rayon::prelude::*;
         let jobs: Vec<(&Parsed, &ast::Routine)> = parsed
             .iter()
@@ -1290,6 +1320,49 @@ fn is_module_ident(s: &str) -> bool {
         && !s.as_bytes()[0].is_ascii_digit()
         && s.bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'$')
+}
+
+/// Where a data list initialisation writes in its variable's value.
+struct InitPath {
+    /// Element indices, outermost first.
+    idx: Vec<usize>,
+    /// For `NAME[i,]="text"`: the row (first element, length).
+    row: Option<(usize, usize)>,
+}
+
+/// The constant path of a data list initialisation's target.
+fn init_path(file: &Arc<str>, line: u32, steps: &[Step]) -> Result<InitPath> {
+    let mut idx = vec![];
+    // `NAME[i,]="text"`: a row of a CHAR array (first element, length), as
+    // `$config.dat` names its tools and bases (`TOOL_NAME[1,]="Tool_1"`).
+    let mut row = None;
+    for st in steps {
+        match st {
+            Step::Field(i) => idx.push(*i),
+            Step::Row(es, dims) => {
+                let mut ix: Vec<i64> = es
+                    .iter()
+                    .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
+                    .collect::<Option<_>>()
+                    .ok_or_else(|| cerr(file, line, "index is not a constant"))?;
+                ix.push(1);
+                let start =
+                    flat_index(&ix, dims).ok_or_else(|| cerr(file, line, "index out of range"))?;
+                row = Some((start, dims[dims.len() - 1]));
+            }
+            Step::Index(es, dims) => {
+                let ix: Option<Vec<i64>> = es
+                    .iter()
+                    .map(|e| const_eval(e).and_then(|v| v.as_i32()).map(i64::from))
+                    .collect();
+                let ix = ix.ok_or_else(|| cerr(file, line, "index is not a constant"))?;
+                idx.push(
+                    flat_index(&ix, dims).ok_or_else(|| cerr(file, line, "index out of range"))?,
+                );
+            }
+        }
+    }
+    Ok(InitPath { idx, row })
 }
 
 /// 0-based flat index of 1-based indices, or None when out of range.
@@ -1458,6 +1531,29 @@ impl<'a> Checker<'a> {
                 return Err(cerr(file, sg.line, format!("`{}` declared twice", sg.name)));
             }
         }
+        self.declare_locals(&mut ctx, r, &mut locals)?;
+        let body = self.block(&mut ctx, &r.body)?;
+        Ok(ir::Routine {
+            name: r.name.clone(),
+            file: file.clone(),
+            line: r.line,
+            end_line: r.end_line,
+            params: sig.params.clone(),
+            ret: sig.ret.clone(),
+            locals,
+            body,
+        })
+    }
+
+    /// Declare a routine's local variables (not its parameters) with their initial
+    /// values, after the parameters' slots.
+    fn declare_locals(
+        &self,
+        ctx: &mut Ctx,
+        r: &ast::Routine,
+        locals: &mut Vec<Value>,
+    ) -> Result<()> {
+        let file = &ctx.file.clone();
         for d in &r.decls {
             if d.global {
                 return Err(cerr(
@@ -1499,7 +1595,7 @@ impl<'a> Checker<'a> {
                 };
                 let mut v = Value::fresh(&ty, self.types);
                 if let Some(init) = &it.init {
-                    let e = self.expr_to(&mut ctx, init, &ty, it.line)?;
+                    let e = self.expr_to(ctx, init, &ty, it.line)?;
                     let iv = const_eval(&e).ok_or_else(|| {
                         cerr(
                             file,
@@ -1519,17 +1615,7 @@ impl<'a> Checker<'a> {
                 locals.push(v);
             }
         }
-        let body = self.block(&mut ctx, &r.body)?;
-        Ok(ir::Routine {
-            name: r.name.clone(),
-            file: file.clone(),
-            line: r.line,
-            end_line: r.end_line,
-            params: sig.params.clone(),
-            ret: sig.ret.clone(),
-            locals,
-            body,
-        })
+        Ok(())
     }
 
     /// A block: its labels are visible to `GOTO`s in it and in the blocks it holds (a
@@ -1619,88 +1705,22 @@ impl<'a> Checker<'a> {
                 S::If(c, self.block(ctx, t)?, self.block(ctx, e)?)
             }
             StmtKind::Switch(e, cases, default) => {
-                let (x, t) = self.expr(ctx, e, None)?;
-                if !matches!(t, Type::Int | Type::Char | Type::Enum(_)) {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("SWITCH needs INT, CHAR or an ENUM, not {}", self.show(&t)),
-                    ));
-                }
-                let mut out = vec![];
-                let mut seen: Vec<Value> = vec![];
-                for (vals, body, cline) in cases {
-                    let mut vs = vec![];
-                    for v in vals {
-                        let ce = self.expr_to(ctx, v, &t, *cline)?;
-                        let cv = const_eval(&ce).ok_or_else(|| {
-                            cerr(&file, *cline, "a CASE value must be a constant")
-                        })?;
-                        if seen.contains(&cv) {
-                            return Err(cerr(&file, *cline, "CASE value given twice"));
-                        }
-                        seen.push(cv.clone());
-                        vs.push(cv);
-                    }
-                    out.push((vs, self.block(ctx, body)?));
-                }
-                let d = match default {
-                    Some(b) => self.block(ctx, b)?,
-                    None => vec![],
-                };
-                S::Switch(x, out, d)
+                self.switch(ctx, e, cases, default.as_deref(), line)?
             }
             StmtKind::For(v, a, b, step, body) => {
-                check_name(&file, line, v)?;
-                let name_expr = ast::Expr {
-                    kind: ExprKind::Name(v.clone()),
-                    line,
-                };
-                let (place, ty) = self.place(ctx, &name_expr, true)?;
-                if ty != Type::Int {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("FOR counter `{v}` must be INT, not {}", self.show(&ty)),
-                    ));
-                }
+                let place = self.for_counter(ctx, v, line)?;
                 let a = self.expr_to(ctx, a, &Type::Int, line)?;
                 let b = self.expr_to(ctx, b, &Type::Int, line)?;
-                let step = match step {
-                    None => 1,
-                    Some(e) => {
-                        let ce = self.expr_to(ctx, e, &Type::Int, line)?;
-                        match const_eval(&ce) {
-                            Some(Value::Int(0)) => {
-                                return Err(cerr(&file, line, "STEP must not be 0"));
-                            }
-                            Some(Value::Int(i)) => i,
-                            _ => return Err(cerr(&file, line, "STEP must be an INT constant")),
-                        }
-                    }
-                };
-                ctx.loops += 1;
-                let body = self.block(ctx, body);
-                ctx.loops -= 1;
-                S::For(place, a, b, step, body?)
+                let step = self.for_step(ctx, step.as_deref(), line)?;
+                S::For(place, a, b, step, self.loop_body(ctx, body)?)
             }
-            StmtKind::Loop(body) => {
-                ctx.loops += 1;
-                let b = self.block(ctx, body);
-                ctx.loops -= 1;
-                S::Loop(b?)
-            }
+            StmtKind::Loop(body) => S::Loop(self.loop_body(ctx, body)?),
             StmtKind::While(c, body) => {
                 let c = self.cond(ctx, c, "a WHILE condition")?;
-                ctx.loops += 1;
-                let b = self.block(ctx, body);
-                ctx.loops -= 1;
-                S::While(c, b?)
+                S::While(c, self.loop_body(ctx, body)?)
             }
             StmtKind::Repeat(body, c) => {
-                ctx.loops += 1;
-                let b = self.block(ctx, body);
-                ctx.loops -= 1;
+                let b = self.loop_body(ctx, body);
                 let c = self.cond(ctx, c, "an UNTIL condition")?;
                 S::Repeat(b?, c)
             }
@@ -1725,21 +1745,7 @@ impl<'a> Checker<'a> {
                 }
             },
             StmtKind::InterruptDecl(n, c, name, args) => {
-                let n = self.expr_to(ctx, n, &Type::Int, line)?;
-                let saved = std::mem::take(&mut ctx.locals);
-                let c = self.cond(ctx, c, "an interrupt condition");
-                let call = self.call(ctx, name, args, line, false);
-                ctx.locals = saved;
-                let c = c?;
-                let (call, _) = call?;
-                let ir::Expr::Call(r, args) = call else {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("interrupt routine `{name}` must be a KRL routine"),
-                    ));
-                };
-                S::InterruptDecl(n, c, r, args)
+                self.interrupt_decl(ctx, n, c, name, args, line)?
             }
             StmtKind::InterruptCtl(what, n) => {
                 let n = match n {
@@ -1751,6 +1757,121 @@ impl<'a> Checker<'a> {
             StmtKind::Motion(m) => S::Motion(Box::new(self.motion(ctx, m, line)?)),
             _ => self.stmt_more(ctx, s)?,
         })
+    }
+
+    /// The body of a loop (`EXIT` may leave it).
+    fn loop_body(&self, ctx: &mut Ctx, body: &[ast::Stmt]) -> Result<Vec<ir::Stmt>> {
+        ctx.loops += 1;
+        let b = self.block(ctx, body);
+        ctx.loops -= 1;
+        b
+    }
+
+    /// `SWITCH e CASE ... DEFAULT ... ENDSWITCH`: constant, distinct CASE values of the
+    /// selector's type.
+    fn switch(
+        &self,
+        ctx: &mut Ctx,
+        e: &ast::Expr,
+        cases: &[(Vec<ast::Expr>, Vec<ast::Stmt>, u32)],
+        default: Option<&[ast::Stmt]>,
+        line: u32,
+    ) -> Result<S> {
+        let file = ctx.file.clone();
+        let (x, t) = self.expr(ctx, e, None)?;
+        if !matches!(t, Type::Int | Type::Char | Type::Enum(_)) {
+            return Err(cerr(
+                &file,
+                line,
+                format!("SWITCH needs INT, CHAR or an ENUM, not {}", self.show(&t)),
+            ));
+        }
+        let mut out = vec![];
+        let mut seen: Vec<Value> = vec![];
+        for (vals, body, cline) in cases {
+            let mut vs = vec![];
+            for v in vals {
+                let ce = self.expr_to(ctx, v, &t, *cline)?;
+                let cv = const_eval(&ce)
+                    .ok_or_else(|| cerr(&file, *cline, "a CASE value must be a constant"))?;
+                if seen.contains(&cv) {
+                    return Err(cerr(&file, *cline, "CASE value given twice"));
+                }
+                seen.push(cv.clone());
+                vs.push(cv);
+            }
+            out.push((vs, self.block(ctx, body)?));
+        }
+        let d = match default {
+            Some(b) => self.block(ctx, b)?,
+            None => vec![],
+        };
+        Ok(S::Switch(x, out, d))
+    }
+
+    /// The counter of a `FOR`: a writable INT variable.
+    fn for_counter(&self, ctx: &mut Ctx, v: &str, line: u32) -> Result<Place> {
+        let file = ctx.file.clone();
+        check_name(&file, line, v)?;
+        let name_expr = ast::Expr {
+            kind: ExprKind::Name(v.to_string()),
+            line,
+        };
+        let (place, ty) = self.place(ctx, &name_expr, true)?;
+        if ty != Type::Int {
+            return Err(cerr(
+                &file,
+                line,
+                format!("FOR counter `{v}` must be INT, not {}", self.show(&ty)),
+            ));
+        }
+        Ok(place)
+    }
+
+    /// The `STEP` of a `FOR`: an INT constant other than 0 (1 when not given).
+    fn for_step(&self, ctx: &mut Ctx, step: Option<&ast::Expr>, line: u32) -> Result<i32> {
+        let file = ctx.file.clone();
+        Ok(match step {
+            None => 1,
+            Some(e) => {
+                let ce = self.expr_to(ctx, e, &Type::Int, line)?;
+                match const_eval(&ce) {
+                    Some(Value::Int(0)) => {
+                        return Err(cerr(&file, line, "STEP must not be 0"));
+                    }
+                    Some(Value::Int(i)) => i,
+                    _ => return Err(cerr(&file, line, "STEP must be an INT constant")),
+                }
+            }
+        })
+    }
+
+    /// `INTERRUPT DECL n WHEN c DO call`: the condition and the call are checked in the
+    /// global scope; the call is to a KRL routine.
+    fn interrupt_decl(
+        &self,
+        ctx: &mut Ctx,
+        n: &ast::Expr,
+        c: &ast::Expr,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+    ) -> Result<S> {
+        let n = self.expr_to(ctx, n, &Type::Int, line)?;
+        let saved = std::mem::take(&mut ctx.locals);
+        let c = self.cond(ctx, c, "an interrupt condition");
+        let call = self.call(ctx, name, args, line, false);
+        ctx.locals = saved;
+        let c = c?;
+        let (call, _) = call?;
+        let ir::Expr::Call(r, args) = call else {
+            return Err(cerr(
+                &ctx.file,
+                line,
+                format!("interrupt routine `{name}` must be a KRL routine"),
+            ));
+        };
+        Ok(S::InterruptDecl(n, c, r, args))
     }
 
     /// Statements beyond the basic ones: spline blocks, jumps, triggers, error handling.
@@ -2044,81 +2165,11 @@ impl<'a> Checker<'a> {
     fn place(&self, ctx: &mut Ctx, e: &ast::Expr, write: bool) -> Result<(Place, Type)> {
         let file = ctx.file.clone();
         match &e.kind {
-            ExprKind::Name(n) => {
-                check_name(&file, e.line, n)?;
-                match self.lookup(ctx, n) {
-                    Some(Name::Var(root, ty, writable)) => {
-                        if write && !writable {
-                            return Err(cerr(&file, e.line, format!("`{n}` is write-protected")));
-                        }
-                        if write && matches!(root, Root::Dyn(_)) {
-                            return Err(cerr(
-                                &file,
-                                e.line,
-                                format!("`{n}` can only be written element by element"),
-                            ));
-                        }
-                        Ok((
-                            Place {
-                                root,
-                                steps: vec![],
-                                name: Arc::from(n.as_str()),
-                            },
-                            ty,
-                        ))
-                    }
-                    Some(Name::Routine(_)) => Err(cerr(
-                        &file,
-                        e.line,
-                        format!("`{n}` is a routine, not a variable"),
-                    )),
-                    Some(Name::Signal(d, a, b)) => {
-                        self.signal_place(&file, e.line, n, d, a, b, write)
-                    }
-                    Some(Name::Analog(ch)) => self.analog_place(ctx, &file, e.line, n, ch),
-                    None if n.starts_with('$') => Err(self.unknown_sys(&file, e.line, n)),
-                    None => Err(cerr(&file, e.line, format!("`{n}` is not declared"))),
-                }
-            }
+            ExprKind::Name(n) => self.name_place(ctx, n, e.line, write),
             ExprKind::Index(b, idx) if idx.last().is_some_and(|i| i.kind == ExprKind::Omitted) => {
                 self.row_place(ctx, e, b, idx, write)
             }
-            ExprKind::Index(b, idx) => {
-                let (mut p, ty) = self.place_inner(ctx, b, write)?;
-                let Type::Array(elem, dims) = ty else {
-                    return Err(cerr(&file, e.line, format!("`{}` is not an array", p.name)));
-                };
-                if idx.is_empty() {
-                    // `NAME[]`: the whole array (a string, or an array argument such
-                    // as SET_KRLMSG's parameters; `assign` refuses assigning one).
-                    return Ok((p, Type::Array(elem, dims)));
-                }
-                if idx.len() != dims.len() {
-                    return Err(cerr(
-                        &file,
-                        e.line,
-                        format!(
-                            "`{}` has {} dimension(s), {} index(es) given",
-                            p.name,
-                            dims.len(),
-                            idx.len()
-                        ),
-                    ));
-                }
-                let mut xs = vec![];
-                for i in idx {
-                    xs.push(self.expr_to(ctx, i, &Type::Int, e.line)?);
-                }
-                if matches!(p.root, Root::Dyn(_)) {
-                    if !p.steps.is_empty() {
-                        return Err(cerr(&file, e.line, "unsupported access"));
-                    }
-                } else if dims.contains(&0) {
-                    // Array parameter of any length: the length is known only when running.
-                }
-                p.steps.push(Step::Index(xs, dims));
-                Ok((p, *elem))
-            }
+            ExprKind::Index(b, idx) => self.index_place(ctx, e, b, idx, write),
             ExprKind::Field(b, f) => {
                 let (mut p, ty) = self.place_inner(ctx, b, write)?;
                 if matches!(p.root, Root::Dyn(_)) && write {
@@ -2148,6 +2199,90 @@ impl<'a> Checker<'a> {
             }
             _ => Err(cerr(&file, e.line, "not a variable")),
         }
+    }
+
+    /// The place a name stands for: a variable (a system variable is written element by
+    /// element), or a SIGNAL.
+    fn name_place(&self, ctx: &Ctx, n: &str, line: u32, write: bool) -> Result<(Place, Type)> {
+        let file = ctx.file.clone();
+        check_name(&file, line, n)?;
+        match self.lookup(ctx, n) {
+            Some(Name::Var(root, ty, writable)) => {
+                if write && !writable {
+                    return Err(cerr(&file, line, format!("`{n}` is write-protected")));
+                }
+                if write && matches!(root, Root::Dyn(_)) {
+                    return Err(cerr(
+                        &file,
+                        line,
+                        format!("`{n}` can only be written element by element"),
+                    ));
+                }
+                Ok((
+                    Place {
+                        root,
+                        steps: vec![],
+                        name: Arc::from(n),
+                    },
+                    ty,
+                ))
+            }
+            Some(Name::Routine(_)) => Err(cerr(
+                &file,
+                line,
+                format!("`{n}` is a routine, not a variable"),
+            )),
+            Some(Name::Signal(d, a, b)) => self.signal_place(&file, line, n, d, a, b, write),
+            Some(Name::Analog(ch)) => self.analog_place(ctx, &file, line, n, ch),
+            None if n.starts_with('$') => Err(self.unknown_sys(&file, line, n)),
+            None => Err(cerr(&file, line, format!("`{n}` is not declared"))),
+        }
+    }
+
+    /// `NAME[i, ...]`: an element (all indices given) or `NAME[]`, the whole array.
+    fn index_place(
+        &self,
+        ctx: &mut Ctx,
+        e: &ast::Expr,
+        b: &ast::Expr,
+        idx: &[ast::Expr],
+        write: bool,
+    ) -> Result<(Place, Type)> {
+        let file = ctx.file.clone();
+        let (mut p, ty) = self.place_inner(ctx, b, write)?;
+        let Type::Array(elem, dims) = ty else {
+            return Err(cerr(&file, e.line, format!("`{}` is not an array", p.name)));
+        };
+        if idx.is_empty() {
+            // `NAME[]`: the whole array (a string, or an array argument such
+            // as SET_KRLMSG's parameters; `assign` refuses assigning one).
+            return Ok((p, Type::Array(elem, dims)));
+        }
+        if idx.len() != dims.len() {
+            return Err(cerr(
+                &file,
+                e.line,
+                format!(
+                    "`{}` has {} dimension(s), {} index(es) given",
+                    p.name,
+                    dims.len(),
+                    idx.len()
+                ),
+            ));
+        }
+        let mut xs = vec![];
+        for i in idx {
+            xs.push(self.expr_to(ctx, i, &Type::Int, e.line)?);
+        }
+        if matches!(p.root, Root::Dyn(_)) {
+            if !p.steps.is_empty() {
+                return Err(cerr(&file, e.line, "unsupported access"));
+            }
+        } else if dims.contains(&0) {
+            // Array parameter of any length: the length is known only when running.
+        }
+        p.steps.push(Step::Index(xs, dims));
+        Ok((p, *elem))
     }
 
     /// The place of an analog SIGNAL: the REAL `$ANOUT[ch]` of the system data list.
@@ -2447,140 +2582,160 @@ impl<'a> Checker<'a> {
                 Type::EnumLit(n.clone()),
             ),
             ExprKind::Aggregate(ty, items) => {
-                let s = match (ty, want) {
-                    (Some(n), _) => match self.types.named(n) {
-                        Some(Type::Struct(s)) => *s,
-                        _ => {
-                            return Err(cerr(
-                                &file,
-                                line,
-                                format!("`{n}` is not a structure type"),
-                            ));
-                        }
-                    },
-                    (None, Some(Type::Struct(s))) => *s,
-                    (None, _) => {
-                        return Err(cerr(
-                            &file,
-                            line,
-                            "the type of this aggregate is not known here; write {TYPE: ...}",
-                        ));
-                    }
-                };
-                (self.aggregate(ctx, items, s, line)?, Type::Struct(s))
+                self.aggregate_expr(ctx, ty.as_deref(), items, want, line)?
             }
-            ExprKind::Name(_) | ExprKind::Index(..) | ExprKind::Field(..) => {
-                // A field of a function result is not a place.
-                if let ExprKind::Field(b, f) = &e.kind
-                    && matches!(b.kind, ExprKind::Call(..))
-                {
-                    let (x, t) = self.expr(ctx, b, None)?;
-                    let Type::Struct(s) = t else {
-                        return Err(cerr(
-                            &file,
-                            line,
-                            format!("{} is not a structure", self.show(&t)),
-                        ));
-                    };
-                    let sd = &self.types.structs[s];
-                    let i = sd.field(f).ok_or_else(|| {
-                        cerr(&file, line, format!("{} has no component `{f}`", sd.name))
-                    })?;
-                    return Ok((E::Field(Box::new(x), i), sd.fields[i].1.clone()));
-                }
-                let (p, t) = self.place(ctx, e, false)?;
-                (E::Load(Box::new(p)), t)
-            }
+            ExprKind::Name(_) | ExprKind::Index(..) | ExprKind::Field(..) => self.load(ctx, e)?,
             ExprKind::Call(name, args) => self.call(ctx, name, args, line, true)?,
-            ExprKind::Unary(op, x) => {
-                let (x, t) = self.expr(ctx, x, None)?;
-                let ok = match op {
-                    UnOp::Neg | UnOp::Plus => t.is_numeric(),
-                    UnOp::Not => t == Type::Bool,
-                    UnOp::BNot => matches!(t, Type::Int | Type::Char),
-                };
-                if !ok {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("operator {op:?} cannot be applied to {}", self.show(&t)),
-                    ));
-                }
-                let t = if *op == UnOp::BNot { Type::Int } else { t };
-                (E::Unary(*op, Box::new(x)), t)
-            }
+            ExprKind::Unary(op, x) => self.unary(ctx, *op, x, line)?,
             ExprKind::Omitted => {
                 return Err(cerr(&file, line, "an argument or index is missing here"));
             }
-            ExprKind::Binary(op, l, r) => {
-                // The operands of `:` are frames: an untyped aggregate there is a FRAME.
-                let frame = Type::Struct(types::FRAME);
-                let hint = (*op == BinOp::Geo).then_some(&frame);
-                let (lx, lt) = self.expr(ctx, l, hint)?;
-                let (rx, rt) = self.expr(ctx, r, hint)?;
-                let bad = || {
-                    cerr(
-                        &file,
-                        line,
-                        format!(
-                            "type mismatch: {} {} {}",
-                            self.show(&lt),
-                            op_text(*op),
-                            self.show(&rt)
-                        ),
-                    )
-                };
-                let num = lt.is_numeric() && rt.is_numeric();
-                let t = match op {
-                    BinOp::Add | BinOp::Sub | BinOp::Mul | BinOp::Div => {
-                        if !num {
-                            return Err(bad());
-                        }
-                        if lt == Type::Int && rt == Type::Int {
-                            Type::Int
-                        } else {
-                            Type::Real
-                        }
-                    }
-                    BinOp::And | BinOp::Or | BinOp::Exor => {
-                        if lt != Type::Bool || rt != Type::Bool {
-                            return Err(bad());
-                        }
-                        Type::Bool
-                    }
-                    BinOp::BAnd | BinOp::BOr | BinOp::BExor => {
-                        let ib = |t: &Type| matches!(t, Type::Int | Type::Char);
-                        if !ib(&lt) || !ib(&rt) {
-                            return Err(bad());
-                        }
-                        Type::Int
-                    }
-                    BinOp::Eq | BinOp::Ne => {
-                        let ok = num
-                            || (lt == rt && matches!(lt, Type::Bool | Type::Char | Type::Enum(_)))
-                            || self.enum_cmp(&lt, &rt)
-                            || self.enum_cmp(&rt, &lt);
-                        if !ok {
-                            return Err(bad());
-                        }
-                        Type::Bool
-                    }
-                    BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge => {
-                        if !(num || (lt == Type::Char && rt == Type::Char)) {
-                            return Err(bad());
-                        }
-                        Type::Bool
-                    }
-                    BinOp::Geo => {
-                        if !TypeTable::is_cartesian(&lt) || !TypeTable::is_cartesian(&rt) {
-                            return Err(bad());
-                        }
-                        rt.clone()
-                    }
-                };
-                (E::Bin(*op, Box::new(lx), Box::new(rx)), t)
-            }
+            ExprKind::Binary(op, l, r) => self.binary(ctx, *op, l, r, line)?,
         })
+    }
+
+    /// An aggregate `{TYPE: ...}`, or `{...}` where the context gives a structure type.
+    fn aggregate_expr(
+        &self,
+        ctx: &mut Ctx,
+        ty: Option<&str>,
+        items: &[(String, ast::Expr)],
+        want: Option<&Type>,
+        line: u32,
+    ) -> Result<(ir::Expr, Type)> {
+        let s = match (ty, want) {
+            (Some(n), _) => match self.types.named(n) {
+                Some(Type::Struct(s)) => *s,
+                _ => {
+                    return Err(cerr(
+                        &ctx.file,
+                        line,
+                        format!("`{n}` is not a structure type"),
+                    ));
+                }
+            },
+            (None, Some(Type::Struct(s))) => *s,
+            (None, _) => {
+                return Err(cerr(
+                    &ctx.file,
+                    line,
+                    "the type of this aggregate is not known here; write {TYPE: ...}",
+                ));
+            }
+        };
+        Ok((self.aggregate(ctx, items, s, line)?, Type::Struct(s)))
+    }
+
+    /// The value of a name, element or component (a place read), or a component of a
+    /// function result (not a place).
+    fn load(&self, ctx: &mut Ctx, e: &ast::Expr) -> Result<(ir::Expr, Type)> {
+        use ir::Expr as E;
+        let line = e.line;
+        if let ExprKind::Field(b, f) = &e.kind
+            && matches!(b.kind, ExprKind::Call(..))
+        {
+            let (x, t) = self.expr(ctx, b, None)?;
+            let Type::Struct(s) = t else {
+                return Err(cerr(
+                    &ctx.file,
+                    line,
+                    format!("{} is not a structure", self.show(&t)),
+                ));
+            };
+            let sd = &self.types.structs[s];
+            let i = sd.field(f).ok_or_else(|| {
+                cerr(
+                    &ctx.file,
+                    line,
+                    format!("{} has no component `{f}`", sd.name),
+                )
+            })?;
+            return Ok((E::Field(Box::new(x), i), sd.fields[i].1.clone()));
+        }
+        let (p, t) = self.place(ctx, e, false)?;
+        Ok((E::Load(Box::new(p)), t))
+    }
+
+    /// A unary operation and its type.
+    fn unary(&self, ctx: &mut Ctx, op: UnOp, x: &ast::Expr, line: u32) -> Result<(ir::Expr, Type)> {
+        let (x, t) = self.expr(ctx, x, None)?;
+        let ok = match op {
+            UnOp::Neg | UnOp::Plus => t.is_numeric(),
+            UnOp::Not => t == Type::Bool,
+            UnOp::BNot => matches!(t, Type::Int | Type::Char),
+        };
+        if !ok {
+            return Err(cerr(
+                &ctx.file,
+                line,
+                format!("operator {op:?} cannot be applied to {}", self.show(&t)),
+            ));
+        }
+        let t = if op == UnOp::BNot { Type::Int } else { t };
+        Ok((ir::Expr::Unary(op, Box::new(x)), t))
+    }
+
+    /// A binary operation: both operands, then the result type of the operator.
+    fn binary(
+        &self,
+        ctx: &mut Ctx,
+        op: BinOp,
+        l: &ast::Expr,
+        r: &ast::Expr,
+        line: u32,
+    ) -> Result<(ir::Expr, Type)> {
+        // The operands of `:` are frames: an untyped aggregate there is a FRAME.
+        let frame = Type::Struct(types::FRAME);
+        let hint = (op == BinOp::Geo).then_some(&frame);
+        let (lx, lt) = self.expr(ctx, l, hint)?;
+        let (rx, rt) = self.expr(ctx, r, hint)?;
+        let Some(t) = self.binary_type(op, &lt, &rt) else {
+            return Err(cerr(
+                &ctx.file,
+                line,
+                format!(
+                    "type mismatch: {} {} {}",
+                    self.show(&lt),
+                    op_text(op),
+                    self.show(&rt)
+                ),
+            ));
+        };
+        Ok((ir::Expr::Bin(op, Box::new(lx), Box::new(rx)), t))
+    }
+
+    /// The result type of `lt op rt`, or None when the operator does not apply.
+    fn binary_type(&self, op: BinOp, lt: &Type, rt: &Type) -> Option<Type> {
+        let num = lt.is_numeric() && rt.is_numeric();
+        match op {
+            BinOp::Add | BinOp::Sub | BinOp::Mul | BinOp::Div => num.then(|| {
+                if *lt == Type::Int && *rt == Type::Int {
+                    Type::Int
+                } else {
+                    Type::Real
+                }
+            }),
+            BinOp::And | BinOp::Or | BinOp::Exor => {
+                (*lt == Type::Bool && *rt == Type::Bool).then_some(Type::Bool)
+            }
+            BinOp::BAnd | BinOp::BOr | BinOp::BExor => {
+                let ib = |t: &Type| matches!(t, Type::Int | Type::Char);
+                (ib(lt) && ib(rt)).then_some(Type::Int)
+            }
+            BinOp::Eq | BinOp::Ne => {
+                let ok = num
+                    || (lt == rt && matches!(lt, Type::Bool | Type::Char | Type::Enum(_)))
+                    || self.enum_cmp(lt, rt)
+                    || self.enum_cmp(rt, lt);
+                ok.then_some(Type::Bool)
+            }
+            BinOp::Lt | BinOp::Le | BinOp::Gt | BinOp::Ge => {
+                (num || (*lt == Type::Char && *rt == Type::Char)).then_some(Type::Bool)
+            }
+            BinOp::Geo => {
+                (TypeTable::is_cartesian(lt) && TypeTable::is_cartesian(rt)).then(|| rt.clone())
+            }
+        }
     }
 
     fn enum_cmp(&self, a: &Type, b: &Type) -> bool {
@@ -2606,42 +2761,7 @@ impl<'a> Checker<'a> {
         let file = ctx.file.clone();
         check_name(&file, line, name)?;
         match self.lookup(ctx, name) {
-            Some(Name::Routine(r)) => {
-                let sig = &self.sigs[r];
-                if value && sig.ret.is_none() {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("`{name}` is a DEF routine and returns no value"),
-                    ));
-                }
-                if !value && sig.ret.is_some() {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("`{name}` is a function (DEFFCT); use its value"),
-                    ));
-                }
-                if args.len() != sig.params.len() {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!(
-                            "`{name}` takes {} argument(s), {} given",
-                            sig.params.len(),
-                            args.len()
-                        ),
-                    ));
-                }
-                let params: Vec<(Mode, PType)> = sig
-                    .params
-                    .iter()
-                    .map(|(m, t)| (*m, PType::Of(t.clone())))
-                    .collect();
-                let a = self.args(ctx, name, &params, args, line)?;
-                let ret = sig.ret.clone().unwrap_or(Type::Bool);
-                return Ok((ir::Expr::Call(r, a), ret));
-            }
+            Some(Name::Routine(r)) => return self.routine_call(ctx, r, name, args, line, value),
             Some(Name::Var(..) | Name::Signal(..) | Name::Analog(_)) => {
                 return Err(cerr(
                     &file,
@@ -2655,34 +2775,7 @@ impl<'a> Checker<'a> {
             return self.builtin(ctx, *b, name, args, line);
         }
         if let Some(sig) = self.externals.get(name) {
-            if value && sig.ret.is_none() {
-                return Err(cerr(&file, line, format!("`{name}` returns no value")));
-            }
-            if let Some(k) = args.iter().position(|a| a.kind == ExprKind::Omitted) {
-                return Err(cerr(
-                    &file,
-                    line,
-                    format!(
-                        "argument {} of `{name}` cannot be left out (only KRL routines take omitted arguments)",
-                        k + 1
-                    ),
-                ));
-            }
-            if args.len() < sig.required || args.len() > sig.params.len() {
-                return Err(cerr(
-                    &file,
-                    line,
-                    format!(
-                        "`{name}` takes {}..{} argument(s), {} given",
-                        sig.required,
-                        sig.params.len(),
-                        args.len()
-                    ),
-                ));
-            }
-            let a = self.args(ctx, name, &sig.params[..args.len()], args, line)?;
-            let ret = sig.ret.clone().unwrap_or(Type::Bool);
-            return Ok((ir::Expr::External(Arc::from(name), a), ret));
+            return self.external_call(ctx, sig, name, args, line, value);
         }
         if self.ext_names.is_some_and(|x| x.contains(name)) {
             return Err(cerr(
@@ -2696,6 +2789,96 @@ impl<'a> Checker<'a> {
             line,
             format!("routine `{name}` is not declared"),
         ))
+    }
+
+    /// A call of KRL routine `r`: a DEFFCT where a value is used, a DEF where not, every
+    /// parameter given (or explicitly omitted).
+    fn routine_call(
+        &self,
+        ctx: &mut Ctx,
+        r: usize,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+        value: bool,
+    ) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        let sig = &self.sigs[r];
+        if value && sig.ret.is_none() {
+            return Err(cerr(
+                &file,
+                line,
+                format!("`{name}` is a DEF routine and returns no value"),
+            ));
+        }
+        if !value && sig.ret.is_some() {
+            return Err(cerr(
+                &file,
+                line,
+                format!("`{name}` is a function (DEFFCT); use its value"),
+            ));
+        }
+        if args.len() != sig.params.len() {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "`{name}` takes {} argument(s), {} given",
+                    sig.params.len(),
+                    args.len()
+                ),
+            ));
+        }
+        let params: Vec<(Mode, PType)> = sig
+            .params
+            .iter()
+            .map(|(m, t)| (*m, PType::Of(t.clone())))
+            .collect();
+        let a = self.args(ctx, name, &params, args, line)?;
+        let ret = sig.ret.clone().unwrap_or(Type::Bool);
+        Ok((ir::Expr::Call(r, a), ret))
+    }
+
+    /// A call of a host function: none omitted, between its required and its full
+    /// number of arguments.
+    fn external_call(
+        &self,
+        ctx: &mut Ctx,
+        sig: &ExtSig,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+        value: bool,
+    ) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        if value && sig.ret.is_none() {
+            return Err(cerr(&file, line, format!("`{name}` returns no value")));
+        }
+        if let Some(k) = args.iter().position(|a| a.kind == ExprKind::Omitted) {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "argument {} of `{name}` cannot be left out (only KRL routines take omitted arguments)",
+                    k + 1
+                ),
+            ));
+        }
+        if args.len() < sig.required || args.len() > sig.params.len() {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "`{name}` takes {}..{} argument(s), {} given",
+                    sig.required,
+                    sig.params.len(),
+                    args.len()
+                ),
+            ));
+        }
+        let a = self.args(ctx, name, &sig.params[..args.len()], args, line)?;
+        let ret = sig.ret.clone().unwrap_or(Type::Bool);
+        Ok((ir::Expr::External(Arc::from(name), a), ret))
     }
 
     fn args(
@@ -2786,7 +2969,6 @@ impl<'a> Checker<'a> {
         args: &[ast::Expr],
         line: u32,
     ) -> Result<(ir::Expr, Type)> {
-        use Mode::{In, Out};
         let file = ctx.file.clone();
         if let Some(k) = args.iter().position(|a| a.kind == ExprKind::Omitted) {
             return Err(cerr(
@@ -2798,15 +2980,52 @@ impl<'a> Checker<'a> {
                 ),
             ));
         }
+        let Some((params, ret)) = self.builtin_sig(b) else {
+            return match b {
+                Builtin::VarState => self.varstate(ctx, args, line),
+                Builtin::SWrite | Builtin::SRead | Builtin::CWrite => {
+                    self.formatted(ctx, b, name, args, line)
+                }
+                Builtin::Pulse => self.pulse(ctx, args, line),
+                Builtin::Abs => self.abs(ctx, args, line),
+                Builtin::InvPos => self.inv_pos(ctx, args, line),
+                // INVERSE, FORWARD: the rest of `builtin_sig`'s None.
+                _ => self.inverse_forward(ctx, b, name, args, line),
+            };
+        };
+        if args.len() != params.len() {
+            return Err(cerr(
+                &file,
+                line,
+                format!(
+                    "`{name}` takes {} argument(s), {} given",
+                    params.len(),
+                    args.len()
+                ),
+            ));
+        }
+        let a = self.args(ctx, name, &params, args, line)?;
+        Ok((ir::Expr::Builtin(b, a), ret))
+    }
+
+    /// The parameters and result type of a built-in with a fixed signature; None for
+    /// those checked by their own rules (VARSTATE, SWRITE, SREAD, CWRITE, PULSE, ABS,
+    /// INV_POS, INVERSE, FORWARD).
+    fn builtin_sig(&self, b: Builtin) -> Option<(Vec<(Mode, PType)>, Type)> {
+        use Mode::{In, Out};
         let chars = PType::AnyChars;
         let real = PType::Of(Type::Real);
         let named = |n: &str| PType::Of(self.types.named(n).cloned().unwrap_or(Type::Bool));
-        let (params, ret): (Vec<(Mode, PType)>, Type) = match b {
-            Builtin::VarState => return self.varstate(ctx, args, line),
-            Builtin::SWrite | Builtin::SRead | Builtin::CWrite => {
-                return self.formatted(ctx, b, name, args, line);
-            }
-            Builtin::Pulse => return self.pulse(ctx, args, line),
+        Some(match b {
+            Builtin::VarState
+            | Builtin::SWrite
+            | Builtin::SRead
+            | Builtin::CWrite
+            | Builtin::Pulse
+            | Builtin::Abs
+            | Builtin::InvPos
+            | Builtin::Inverse
+            | Builtin::Forward => return None,
             Builtin::SetCdParams => (vec![(In, PType::Of(Type::Int))], Type::Bool),
             Builtin::SetKrlMsg => {
                 let par = self
@@ -2849,72 +3068,6 @@ impl<'a> Checker<'a> {
                 ],
                 Type::Int,
             ),
-            Builtin::Abs => {
-                if args.len() != 1 {
-                    return Err(cerr(&file, line, "ABS takes 1 argument"));
-                }
-                let (x, t) = self.expr(ctx, &args[0], None)?;
-                if !t.is_numeric() {
-                    return Err(cerr(&file, line, format!("ABS of {}", self.show(&t))));
-                }
-                return Ok((ir::Expr::Builtin(b, vec![Arg::In(x)]), t));
-            }
-            Builtin::InvPos => {
-                if args.len() != 1 {
-                    return Err(cerr(&file, line, "INV_POS takes 1 argument"));
-                }
-                let (x, t) = self.expr(ctx, &args[0], None)?;
-                if !TypeTable::is_cartesian(&t) {
-                    return Err(cerr(&file, line, format!("INV_POS of {}", self.show(&t))));
-                }
-                return Ok((ir::Expr::Builtin(b, vec![Arg::In(x)]), t));
-            }
-            Builtin::Inverse | Builtin::Forward => {
-                let n = if b == Builtin::Inverse { 3 } else { 2 };
-                if args.len() != n {
-                    return Err(cerr(&file, line, format!("`{name}` takes {n} arguments")));
-                }
-                let mut a = vec![];
-                let mut k = 0;
-                if b == Builtin::Inverse {
-                    let (x, t) = self.expr(ctx, &args[0], None)?;
-                    if !TypeTable::is_cartesian(&t) {
-                        return Err(cerr(
-                            &file,
-                            line,
-                            format!(
-                                "INVERSE needs a FRAME, POS or E6POS target, not {}",
-                                self.show(&t)
-                            ),
-                        ));
-                    }
-                    a.push(Arg::In(x));
-                    k = 1;
-                }
-                let (x, t) = self.expr(ctx, &args[k], None)?;
-                if !TypeTable::is_axis(&t) {
-                    return Err(cerr(
-                        &file,
-                        line,
-                        format!("`{name}` needs AXIS or E6AXIS axes, not {}", self.show(&t)),
-                    ));
-                }
-                a.push(Arg::In(x));
-                let out = self.args(
-                    ctx,
-                    name,
-                    &[(Out, PType::Of(Type::Int))],
-                    &args[k + 1..],
-                    line,
-                )?;
-                a.extend(out);
-                let ret = if b == Builtin::Inverse {
-                    types::E6AXIS
-                } else {
-                    types::E6POS
-                };
-                return Ok((ir::Expr::Builtin(b, a), Type::Struct(ret)));
-            }
             Builtin::Sqrt
             | Builtin::Sin
             | Builtin::Cos
@@ -2927,35 +3080,92 @@ impl<'a> Checker<'a> {
             Builtin::StrCopy => (vec![(Out, chars.clone()), (In, chars)], Type::Bool),
             Builtin::StrAdd => (vec![(Out, chars.clone()), (In, chars)], Type::Int),
             Builtin::StrComp => (
-                vec![
-                    (In, chars.clone()),
-                    (In, chars),
-                    (
-                        In,
-                        PType::Of(
-                            self.types
-                                .named("CASE_SENS_T")
-                                .cloned()
-                                .unwrap_or(Type::Bool),
-                        ),
-                    ),
-                ],
+                vec![(In, chars.clone()), (In, chars), (In, named("CASE_SENS_T"))],
                 Type::Bool,
             ),
-        };
-        if args.len() != params.len() {
+        })
+    }
+
+    /// `ABS(x)`: a number, of the argument's type.
+    fn abs(&self, ctx: &mut Ctx, args: &[ast::Expr], line: u32) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        if args.len() != 1 {
+            return Err(cerr(&file, line, "ABS takes 1 argument"));
+        }
+        let (x, t) = self.expr(ctx, &args[0], None)?;
+        if !t.is_numeric() {
+            return Err(cerr(&file, line, format!("ABS of {}", self.show(&t))));
+        }
+        Ok((ir::Expr::Builtin(Builtin::Abs, vec![Arg::In(x)]), t))
+    }
+
+    /// `INV_POS(p)`: a Cartesian position, of the argument's type.
+    fn inv_pos(&self, ctx: &mut Ctx, args: &[ast::Expr], line: u32) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        if args.len() != 1 {
+            return Err(cerr(&file, line, "INV_POS takes 1 argument"));
+        }
+        let (x, t) = self.expr(ctx, &args[0], None)?;
+        if !TypeTable::is_cartesian(&t) {
+            return Err(cerr(&file, line, format!("INV_POS of {}", self.show(&t))));
+        }
+        Ok((ir::Expr::Builtin(Builtin::InvPos, vec![Arg::In(x)]), t))
+    }
+
+    /// `INVERSE(target, axes, status)` (an E6AXIS) and `FORWARD(axes, status)` (an E6POS).
+    fn inverse_forward(
+        &self,
+        ctx: &mut Ctx,
+        b: Builtin,
+        name: &str,
+        args: &[ast::Expr],
+        line: u32,
+    ) -> Result<(ir::Expr, Type)> {
+        let file = ctx.file.clone();
+        let n = if b == Builtin::Inverse { 3 } else { 2 };
+        if args.len() != n {
+            return Err(cerr(&file, line, format!("`{name}` takes {n} arguments")));
+        }
+        let mut a = vec![];
+        let mut k = 0;
+        if b == Builtin::Inverse {
+            let (x, t) = self.expr(ctx, &args[0], None)?;
+            if !TypeTable::is_cartesian(&t) {
+                return Err(cerr(
+                    &file,
+                    line,
+                    format!(
+                        "INVERSE needs a FRAME, POS or E6POS target, not {}",
+                        self.show(&t)
+                    ),
+                ));
+            }
+            a.push(Arg::In(x));
+            k = 1;
+        }
+        let (x, t) = self.expr(ctx, &args[k], None)?;
+        if !TypeTable::is_axis(&t) {
             return Err(cerr(
                 &file,
                 line,
-                format!(
-                    "`{name}` takes {} argument(s), {} given",
-                    params.len(),
-                    args.len()
-                ),
+                format!("`{name}` needs AXIS or E6AXIS axes, not {}", self.show(&t)),
             ));
         }
-        let a = self.args(ctx, name, &params, args, line)?;
-        Ok((ir::Expr::Builtin(b, a), ret))
+        a.push(Arg::In(x));
+        let out = self.args(
+            ctx,
+            name,
+            &[(Mode::Out, PType::Of(Type::Int))],
+            &args[k + 1..],
+            line,
+        )?;
+        a.extend(out);
+        let ret = if b == Builtin::Inverse {
+            types::E6AXIS
+        } else {
+            types::E6POS
+        };
+        Ok((ir::Expr::Builtin(b, a), Type::Struct(ret)))
     }
 }
 
@@ -3031,9 +3241,7 @@ impl Checker<'_> {
         args: &[ast::Expr],
         line: u32,
     ) -> Result<(ir::Expr, Type)> {
-        use Mode::{In, Out};
         let file = ctx.file.clone();
-        let named = |n: &str| PType::Of(self.types.named(n).cloned().unwrap_or(Type::Bool));
         if args.len() < 4 {
             return Err(cerr(
                 &file,
@@ -3041,26 +3249,7 @@ impl Checker<'_> {
                 format!("`{name}` takes at least 4 arguments, {} given", args.len()),
             ));
         }
-        let fixed: Vec<(Mode, PType)> = match b {
-            Builtin::SWrite => vec![
-                (Out, PType::AnyChars),
-                (Out, named("STATE_T")),
-                (Out, PType::Of(Type::Int)),
-                (In, PType::AnyChars),
-            ],
-            Builtin::SRead => vec![
-                (In, PType::AnyChars),
-                (Out, named("STATE_T")),
-                (Out, PType::Of(Type::Int)),
-                (In, PType::AnyChars),
-            ],
-            _ => vec![
-                (In, PType::Of(Type::Int)),
-                (Out, named("STATE_T")),
-                (In, named("MODUS_T")),
-                (In, PType::AnyChars),
-            ],
-        };
+        let fixed = self.formatted_fixed(b);
         let mut out = self.args(ctx, name, &fixed, &args[..4], line)?;
         // SREAD's targets by kind (I INT, R REAL, B BOOL, C CHAR, A CHAR array), handed
         // to the interpreter as a last argument: an invalid target has no type of its own.
@@ -3108,34 +3297,72 @@ impl Checker<'_> {
                 kinds.as_str(),
             )))));
         }
-        if let (
-            Builtin::SWrite | Builtin::SRead,
-            Some(ast::Expr {
-                kind: ExprKind::Str(f),
-                ..
-            }),
-        ) = (b, args.get(3))
-        {
-            let n = crate::interp::format_slots(f)
-                .map_err(|m| cerr(&file, line, format!("`{name}` format: {m}")))?;
-            if n != args.len() - 4 {
-                return Err(cerr(
-                    &file,
-                    line,
-                    format!(
-                        "`{name}`: the format has {n} field(s), {} value(s) given",
-                        args.len() - 4
-                    ),
-                ));
-            }
-        }
+        format_fields(&file, b, name, args, line)?;
         Ok((ir::Expr::Builtin(b, out), Type::Bool))
+    }
+
+    /// The four fixed parameters of SWRITE, SREAD and CWRITE.
+    fn formatted_fixed(&self, b: Builtin) -> Vec<(Mode, PType)> {
+        use Mode::{In, Out};
+        let named = |n: &str| PType::Of(self.types.named(n).cloned().unwrap_or(Type::Bool));
+        match b {
+            Builtin::SWrite => vec![
+                (Out, PType::AnyChars),
+                (Out, named("STATE_T")),
+                (Out, PType::Of(Type::Int)),
+                (In, PType::AnyChars),
+            ],
+            Builtin::SRead => vec![
+                (In, PType::AnyChars),
+                (Out, named("STATE_T")),
+                (Out, PType::Of(Type::Int)),
+                (In, PType::AnyChars),
+            ],
+            _ => vec![
+                (In, PType::Of(Type::Int)),
+                (Out, named("STATE_T")),
+                (In, named("MODUS_T")),
+                (In, PType::AnyChars),
+            ],
+        }
     }
 
     fn formattable(&self, t: &Type) -> bool {
         matches!(t, Type::Int | Type::Real | Type::Bool | Type::Char)
             || matches!(t, Type::Array(e, d) if **e == Type::Char && d.len() == 1)
     }
+}
+
+/// SWRITE and SREAD with a literal format: its fields match the values given.
+fn format_fields(
+    file: &Arc<str>,
+    b: Builtin,
+    name: &str,
+    args: &[ast::Expr],
+    line: u32,
+) -> Result<()> {
+    if let (
+        Builtin::SWrite | Builtin::SRead,
+        Some(ast::Expr {
+            kind: ExprKind::Str(f),
+            ..
+        }),
+    ) = (b, args.get(3))
+    {
+        let n = crate::interp::format_slots(f)
+            .map_err(|m| cerr(file, line, format!("`{name}` format: {m}")))?;
+        if n != args.len() - 4 {
+            return Err(cerr(
+                file,
+                line,
+                format!(
+                    "`{name}`: the format has {n} field(s), {} value(s) given",
+                    args.len() - 4
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn op_text(op: BinOp) -> &'static str {
