@@ -424,125 +424,143 @@ impl EkiConfig {
     pub fn to_xml(&self) -> String {
         let mut s = String::with_capacity(4096);
         s.push_str("<ETHERNETKRL>\n  <CONFIGURATION>\n    <EXTERNAL>\n");
-        let e = &self.external;
-        let line = |s: &mut String, name: &str, v: &str| {
-            s.push_str("      ");
-            push_text_element(s, name, v);
-            s.push('\n');
-        };
-        if let Some(ip) = &e.ip {
-            line(&mut s, "IP", ip);
-        }
-        if let Some(p) = e.port {
-            line(&mut s, "PORT", &p.to_string());
-        }
-        if let Some(r) = e.role {
-            line(
-                &mut s,
-                "TYPE",
-                match r {
-                    Role::Client => "Client",
-                    Role::Server => "Server",
-                },
-            );
-        }
-        write_others(&mut s, &e.other);
+        write_external(&mut s, &self.external);
         s.push_str("    </EXTERNAL>\n    <INTERNAL>\n");
-        let i = &self.internal;
-        if let Some(env) = i.environment {
-            line(
-                &mut s,
-                "ENVIRONMENT",
-                match env {
-                    Environment::Program => "Program",
-                    Environment::Submit => "Submit",
-                    Environment::System => "System",
-                },
-            );
-        }
-        let empty = |s: &mut String, name: &str, attrs: &[(&str, Option<String>)]| {
-            let present: Vec<(&str, &str)> = attrs
-                .iter()
-                .filter_map(|(k, v)| v.as_deref().map(|v| (*k, v)))
-                .collect();
-            if !present.is_empty() {
-                s.push_str("      ");
-                push_start(s, name, &present, true);
-                s.push('\n');
-            }
-        };
-        empty(
-            &mut s,
-            "BUFFERING",
-            &[
-                ("Mode", i.buffering_mode.clone()),
-                ("Limit", i.buffering.map(|v| v.to_string())),
-            ],
-        );
-        empty(
-            &mut s,
-            "BUFFSIZE",
-            &[("Limit", i.buffsize.map(|v| v.to_string()))],
-        );
-        empty(
-            &mut s,
-            "ALIVE",
-            &[
-                ("Set_Flag", i.alive_flag.map(|v| v.to_string())),
-                ("Ping", i.alive_ping.map(|v| v.to_string())),
-            ],
-        );
-        if let Some(ip) = &i.ip {
-            line(&mut s, "IP", ip);
-        }
-        if let Some(p) = i.port {
-            line(&mut s, "PORT", &p.to_string());
-        }
-        if let Some(p) = i.protocol {
-            line(
-                &mut s,
-                "PROTOCOL",
-                match p {
-                    Protocol::Tcp => "TCP",
-                    Protocol::Udp => "UDP",
-                },
-            );
-        }
-        empty(
-            &mut s,
-            "MESSAGES",
-            &[
-                ("Logging", i.messages_logging.clone()),
-                ("Display", i.messages_display.clone()),
-            ],
-        );
-        write_others(&mut s, &i.other);
+        write_internal(&mut s, &self.internal);
         s.push_str("    </INTERNAL>\n  </CONFIGURATION>\n");
         for (name, list) in [("RECEIVE", &self.receive), ("SEND", &self.send)] {
-            s.push_str("  <");
-            s.push_str(name);
-            s.push_str(">\n    <XML>\n");
-            for el in list {
-                let ty = el.ty.map(|t| t.as_str().to_owned());
-                let flag = el.set_flag.map(|v| v.to_string());
-                let out = el.set_out.map(|v| v.to_string());
-                let mut attrs = vec![("Tag", el.tag.as_str())];
-                for (k, v) in [("Type", &ty), ("Set_Flag", &flag), ("Set_Out", &out)] {
-                    if let Some(v) = v {
-                        attrs.push((k, v.as_str()));
-                    }
-                }
-                s.push_str("      ");
-                push_start(&mut s, "ELEMENT", &attrs, true);
-                s.push('\n');
-            }
-            s.push_str("    </XML>\n  </");
-            s.push_str(name);
-            s.push_str(">\n");
+            write_section(&mut s, name, list);
         }
         s.push_str("</ETHERNETKRL>\n");
         s
     }
+}
+
+/// Writes one text element on a line of its own, indented inside its section.
+fn push_line(s: &mut String, name: &str, v: &str) {
+    s.push_str("      ");
+    push_text_element(s, name, v);
+    s.push('\n');
+}
+
+/// Writes an empty element with the attributes that are present, on a line of its own;
+/// nothing when none is.
+fn push_empty(s: &mut String, name: &str, attrs: &[(&str, Option<String>)]) {
+    let present: Vec<(&str, &str)> = attrs
+        .iter()
+        .filter_map(|(k, v)| v.as_deref().map(|v| (*k, v)))
+        .collect();
+    if !present.is_empty() {
+        s.push_str("      ");
+        push_start(s, name, &present, true);
+        s.push('\n');
+    }
+}
+
+/// Writes the `<EXTERNAL>` section's elements.
+fn write_external(s: &mut String, e: &External) {
+    if let Some(ip) = &e.ip {
+        push_line(s, "IP", ip);
+    }
+    if let Some(p) = e.port {
+        push_line(s, "PORT", &p.to_string());
+    }
+    if let Some(r) = e.role {
+        push_line(
+            s,
+            "TYPE",
+            match r {
+                Role::Client => "Client",
+                Role::Server => "Server",
+            },
+        );
+    }
+    write_others(s, &e.other);
+}
+
+/// Writes the `<INTERNAL>` section's elements.
+fn write_internal(s: &mut String, i: &Internal) {
+    if let Some(env) = i.environment {
+        push_line(
+            s,
+            "ENVIRONMENT",
+            match env {
+                Environment::Program => "Program",
+                Environment::Submit => "Submit",
+                Environment::System => "System",
+            },
+        );
+    }
+    push_empty(
+        s,
+        "BUFFERING",
+        &[
+            ("Mode", i.buffering_mode.clone()),
+            ("Limit", i.buffering.map(|v| v.to_string())),
+        ],
+    );
+    push_empty(
+        s,
+        "BUFFSIZE",
+        &[("Limit", i.buffsize.map(|v| v.to_string()))],
+    );
+    push_empty(
+        s,
+        "ALIVE",
+        &[
+            ("Set_Flag", i.alive_flag.map(|v| v.to_string())),
+            ("Ping", i.alive_ping.map(|v| v.to_string())),
+        ],
+    );
+    if let Some(ip) = &i.ip {
+        push_line(s, "IP", ip);
+    }
+    if let Some(p) = i.port {
+        push_line(s, "PORT", &p.to_string());
+    }
+    if let Some(p) = i.protocol {
+        push_line(
+            s,
+            "PROTOCOL",
+            match p {
+                Protocol::Tcp => "TCP",
+                Protocol::Udp => "UDP",
+            },
+        );
+    }
+    push_empty(
+        s,
+        "MESSAGES",
+        &[
+            ("Logging", i.messages_logging.clone()),
+            ("Display", i.messages_display.clone()),
+        ],
+    );
+    write_others(s, &i.other);
+}
+
+/// Writes a `<RECEIVE>` or `<SEND>` section: its `<XML>` list of elements.
+fn write_section(s: &mut String, name: &str, list: &[EkiElement]) {
+    s.push_str("  <");
+    s.push_str(name);
+    s.push_str(">\n    <XML>\n");
+    for el in list {
+        let ty = el.ty.map(|t| t.as_str().to_owned());
+        let flag = el.set_flag.map(|v| v.to_string());
+        let out = el.set_out.map(|v| v.to_string());
+        let mut attrs = vec![("Tag", el.tag.as_str())];
+        for (k, v) in [("Type", &ty), ("Set_Flag", &flag), ("Set_Out", &out)] {
+            if let Some(v) = v {
+                attrs.push((k, v.as_str()));
+            }
+        }
+        s.push_str("      ");
+        push_start(s, "ELEMENT", &attrs, true);
+        s.push('\n');
+    }
+    s.push_str("    </XML>\n  </");
+    s.push_str(name);
+    s.push_str(">\n");
 }
 
 fn parse_num<T: std::str::FromStr>(s: &str, what: &'static str) -> Result<T, ConfigError> {

@@ -190,22 +190,11 @@ impl FrameScanner {
         }
     }
 
+    /// Advances the lexer by one byte: what the scanner does with it.
     fn step(&mut self, b: u8) -> Step {
         match self.lex {
             Lex::Idle => Step::Continue,
-            Lex::Lt => {
-                if is_name_start(b) {
-                    self.lex = Lex::StartTag;
-                    self.depth = 0;
-                    self.slash = false;
-                    Step::Continue
-                } else if b == b'?' || b == b'!' {
-                    self.lex = Lex::SkipMarkup;
-                    Step::Continue
-                } else {
-                    Step::Junk
-                }
-            }
+            Lex::Lt => self.after_lt(b),
             Lex::SkipMarkup => match b {
                 b'>' => Step::DropThrough,
                 _ => Step::Continue,
@@ -216,58 +205,8 @@ impl FrameScanner {
                 }
                 Step::Continue
             }
-            Lex::TagLt => {
-                if b == b'/' {
-                    self.lex = Lex::EndTag;
-                    Step::Continue
-                } else if b == b'!' {
-                    self.lex = Lex::Bang;
-                    Step::Continue
-                } else if b == b'?' {
-                    self.lex = Lex::Markup;
-                    Step::Continue
-                } else if is_name_start(b) {
-                    self.lex = Lex::StartTag;
-                    self.slash = false;
-                    Step::Continue
-                } else if b == b'<' {
-                    Step::Malformed("'<' after '<'")
-                } else {
-                    // `<` followed by junk inside content: not well-formed; the decoder
-                    // will refuse the message, the framing continues.
-                    self.lex = Lex::Content;
-                    Step::Continue
-                }
-            }
-            Lex::StartTag => match b {
-                b'"' | b'\'' => {
-                    self.lex = Lex::Quote(b);
-                    self.slash = false;
-                    Step::Continue
-                }
-                b'/' => {
-                    self.slash = true;
-                    Step::Continue
-                }
-                b'>' => {
-                    self.lex = Lex::Content;
-                    if self.slash {
-                        if self.depth == 0 {
-                            Step::Complete
-                        } else {
-                            Step::Continue
-                        }
-                    } else {
-                        self.depth += 1;
-                        Step::Continue
-                    }
-                }
-                b'<' => Step::Malformed("'<' inside a tag"),
-                _ => {
-                    self.slash = false;
-                    Step::Continue
-                }
-            },
+            Lex::TagLt => self.after_tag_lt(b),
+            Lex::StartTag => self.in_start_tag(b),
             Lex::Quote(q) => {
                 if b == q {
                     self.lex = Lex::StartTag;
@@ -278,19 +217,7 @@ impl FrameScanner {
                     Step::Continue
                 }
             }
-            Lex::EndTag => match b {
-                b'>' => {
-                    self.lex = Lex::Content;
-                    if self.depth <= 1 {
-                        Step::Complete
-                    } else {
-                        self.depth -= 1;
-                        Step::Continue
-                    }
-                }
-                b'<' => Step::Malformed("'<' inside an end tag"),
-                _ => Step::Continue,
-            },
+            Lex::EndTag => self.in_end_tag(b),
             Lex::Bang => {
                 self.lex = if b == b'-' {
                     Lex::BangDash
@@ -321,6 +248,97 @@ impl FrameScanner {
                 }
                 Step::Continue
             }
+        }
+    }
+
+    /// Between messages after a `<`: a start tag begins a message, `<?`/`<!` is
+    /// skipped, anything else is junk.
+    fn after_lt(&mut self, b: u8) -> Step {
+        if is_name_start(b) {
+            self.lex = Lex::StartTag;
+            self.depth = 0;
+            self.slash = false;
+            Step::Continue
+        } else if b == b'?' || b == b'!' {
+            self.lex = Lex::SkipMarkup;
+            Step::Continue
+        } else {
+            Step::Junk
+        }
+    }
+
+    /// In a message after a `<`: an end tag, a comment or markup, or a start tag.
+    fn after_tag_lt(&mut self, b: u8) -> Step {
+        if b == b'/' {
+            self.lex = Lex::EndTag;
+            Step::Continue
+        } else if b == b'!' {
+            self.lex = Lex::Bang;
+            Step::Continue
+        } else if b == b'?' {
+            self.lex = Lex::Markup;
+            Step::Continue
+        } else if is_name_start(b) {
+            self.lex = Lex::StartTag;
+            self.slash = false;
+            Step::Continue
+        } else if b == b'<' {
+            Step::Malformed("'<' after '<'")
+        } else {
+            // `<` followed by junk inside content: not well-formed; the decoder
+            // will refuse the message, the framing continues.
+            self.lex = Lex::Content;
+            Step::Continue
+        }
+    }
+
+    /// In a start tag: quotes, an empty-element `/>`, or its `>` (one level deeper).
+    fn in_start_tag(&mut self, b: u8) -> Step {
+        match b {
+            b'"' | b'\'' => {
+                self.lex = Lex::Quote(b);
+                self.slash = false;
+                Step::Continue
+            }
+            b'/' => {
+                self.slash = true;
+                Step::Continue
+            }
+            b'>' => {
+                self.lex = Lex::Content;
+                if self.slash {
+                    if self.depth == 0 {
+                        Step::Complete
+                    } else {
+                        Step::Continue
+                    }
+                } else {
+                    self.depth += 1;
+                    Step::Continue
+                }
+            }
+            b'<' => Step::Malformed("'<' inside a tag"),
+            _ => {
+                self.slash = false;
+                Step::Continue
+            }
+        }
+    }
+
+    /// In an end tag: its `>` closes a level, the message's when at the top.
+    fn in_end_tag(&mut self, b: u8) -> Step {
+        match b {
+            b'>' => {
+                self.lex = Lex::Content;
+                if self.depth <= 1 {
+                    Step::Complete
+                } else {
+                    self.depth -= 1;
+                    Step::Continue
+                }
+            }
+            b'<' => Step::Malformed("'<' inside an end tag"),
+            _ => Step::Continue,
         }
     }
 }
