@@ -332,8 +332,8 @@ pub(crate) fn wrap(a: f64) -> f64 {
     if w <= -std::f64::consts::PI { w + t } else { w }
 }
 
-/// Fit a circle to 3D points; see the module docs.
-pub fn fit_circle(points: &[Vector3<f64>], opts: &CircleOptions) -> Result<Circle, FitError> {
+/// Refuses non-finite points, fewer than 4, and a σ that is not finite and positive.
+fn check_points(points: &[Vector3<f64>], opts: &CircleOptions) -> Result<(), FitError> {
     let n = points.len();
     if let Some(index) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
         return Err(FitError::NonFinite { index });
@@ -348,6 +348,13 @@ pub fn fit_circle(points: &[Vector3<f64>], opts: &CircleOptions) -> Result<Circl
             reason: format!("sigma must be finite and > 0, got {s}"),
         });
     }
+    Ok(())
+}
+
+/// The start of the geometric fit: the points' plane and the algebraic (hyper) circle
+/// in it; refuses collinear points and an unbounded radius.
+fn initial_state(points: &[Vector3<f64>]) -> Result<State, FitError> {
+    let n = points.len();
     // Plane.
     let (m, [l1, l2, _], [e1, _, n0]) = principal_axes(points);
     if l1.is_nan() || l1 <= 0.0 || l2 <= 1e-18 * l1 {
@@ -366,21 +373,47 @@ pub fn fit_circle(points: &[Vector3<f64>], opts: &CircleOptions) -> Result<Circl
             reason: "the points are nearly collinear: the circle's radius is unbounded".into(),
         });
     };
-    let start = State::new(m + e1 * cu + e2 * cv, n0, r0, e1);
-    let (mut s, iterations, converged) = levenberg_marquardt(points, start, opts.max_iterations);
+    Ok(State::new(m + e1 * cu + e2 * cv, n0, r0, e1))
+}
 
-    // Orient the normal by the points' order.
-    let phase = |s: &State, p: &Vector3<f64>| {
-        let d = p - s.c;
-        d.dot(&s.e2).atan2(d.dot(&s.e1))
-    };
+/// A point's phase about the circle `s` (rad, from `e1` towards `e2`).
+fn phase(s: &State, p: &Vector3<f64>) -> f64 {
+    let d = p - s.c;
+    d.dot(&s.e2).atan2(d.dot(&s.e1))
+}
+
+/// The circle with its normal oriented by the points' order (they turn positively).
+fn oriented(points: &[Vector3<f64>], s: State) -> State {
     let turn: f64 = points
         .windows(2)
         .map(|w| wrap(phase(&s, &w[1]) - phase(&s, &w[0])))
         .sum();
     if turn < 0.0 {
-        s = State::new(s.c, -s.n, s.r, s.e1);
+        State::new(s.c, -s.n, s.r, s.e1)
+    } else {
+        s
     }
+}
+
+/// Per point: the radial and axial residuals and their length.
+fn residuals(points: &[Vector3<f64>], s: &State) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (mut radial, mut axial, mut residuals) = (vec![], vec![], vec![]);
+    for p in points {
+        let (f, _) = s.point(p);
+        radial.push(f[0]);
+        axial.push(f[1]);
+        residuals.push(f[0].hypot(f[1]));
+    }
+    (radial, axial, residuals)
+}
+
+/// Fit a circle to 3D points; see the module docs.
+pub fn fit_circle(points: &[Vector3<f64>], opts: &CircleOptions) -> Result<Circle, FitError> {
+    let n = points.len();
+    check_points(points, opts)?;
+    let start = initial_state(points)?;
+    let (s, iterations, converged) = levenberg_marquardt(points, start, opts.max_iterations);
+    let s = oriented(points, s);
 
     let (cost, jtj, _) = s.normal_equations(points);
     let dof = 2 * n - 6;
@@ -417,13 +450,7 @@ pub fn fit_circle(points: &[Vector3<f64>], opts: &CircleOptions) -> Result<Circl
             max_normal_sd_deg: opts.max_normal_sd_deg,
         });
     }
-    let (mut radial, mut axial, mut residuals) = (vec![], vec![], vec![]);
-    for p in points {
-        let (f, _) = s.point(p);
-        radial.push(f[0]);
-        axial.push(f[1]);
-        residuals.push(f[0].hypot(f[1]));
-    }
+    let (radial, axial, residuals) = residuals(points, &s);
     let crit = stats::chi2_quantile(2.0, 1.0 - opts.outlier_alpha / n as f64) * sigma * sigma;
     let outlier = residuals.iter().map(|r| r * r > crit).collect();
     Ok(Circle {

@@ -768,6 +768,34 @@ pub fn rigid_fit(
     opts: &FitOptions,
 ) -> Result<RigidFit, FitError> {
     let full = check_inputs(from, to, weights)?;
+    check_sigma_and_units(from, to, opts)?;
+    let n = from.len();
+    let active = vec![true; n];
+    let removed = Vec::new();
+    let pr = full;
+    let sol = pr.solve()?;
+    // Early refusal of collinear input, with the instrument's best-case σ (an estimate
+    // inflated by outliers must not refuse what the robust fit would repair).
+    check_degenerate(&sol, opts.sigma_mm.unwrap_or(opts.min_sigma_mm), opts)?;
+    let mut set = ActiveSet {
+        active,
+        removed,
+        pr,
+        sol,
+    };
+    if opts.robust {
+        set.remove_outliers(from, to, weights, opts)?;
+    }
+    set.finish(from, to, weights, opts)
+}
+
+/// Refuses a σ that is not finite and positive, coincident points, and a distance
+/// ratio outside the options' limit (the two sets in different units).
+fn check_sigma_and_units(
+    from: &[Vector3<f64>],
+    to: &[Vector3<f64>],
+    opts: &FitOptions,
+) -> Result<(), FitError> {
     if let Some(s) = opts.sigma_mm
         && !(s.is_finite() && s > 0.0)
     {
@@ -775,7 +803,6 @@ pub fn rigid_fit(
             reason: format!("sigma must be finite and > 0, got {s}"),
         });
     }
-    let n = from.len();
     match distance_ratio(from, to) {
         None => {
             return Err(FitError::Degenerate {
@@ -789,28 +816,39 @@ pub fn rigid_fit(
             }
         }
     }
-    let mut active = vec![true; n];
-    let mut removed = Vec::new();
-    let mut pr = full;
-    let mut sol = pr.solve()?;
-    // Early refusal of collinear input, with the instrument's best-case σ (an estimate
-    // inflated by outliers must not refuse what the robust fit would repair).
-    check_degenerate(&sol, opts.sigma_mm.unwrap_or(opts.min_sigma_mm), opts)?;
-    let max_remove = ((n as f64) * opts.max_outlier_fraction).floor() as usize;
+    Ok(())
+}
 
-    if opts.robust {
+/// The pairs a fit uses: which are active, which were removed as outliers (in order),
+/// the problem on the active ones and its solution.
+struct ActiveSet {
+    active: Vec<bool>,
+    removed: Vec<usize>,
+    pr: Problem,
+    sol: Solution,
+}
+
+impl ActiveSet {
+    /// The robust rounds: removes the worst pairs and solves again until none is
+    /// flagged; refuses more outliers than the options allow.
+    fn remove_outliers(
+        &mut self,
+        from: &[Vector3<f64>],
+        to: &[Vector3<f64>],
+        weights: Option<&[f64]>,
+        opts: &FitOptions,
+    ) -> Result<(), FitError> {
+        let n = from.len();
+        let max_remove = ((n as f64) * opts.max_outlier_fraction).floor() as usize;
+        let Self {
+            active,
+            removed,
+            pr,
+            sol,
+        } = self;
         for _ in 0..n {
             let n_act = n - removed.len();
-            let t = test_pairs(
-                from,
-                to,
-                weights,
-                &active,
-                removed.is_empty(),
-                &pr,
-                &sol,
-                opts,
-            );
+            let t = test_pairs(from, to, weights, active, removed.is_empty(), pr, sol, opts);
             let worst: Vec<usize> = if n_act > LOO_MAX {
                 (0..n).filter(|&i| t.flagged[i]).collect()
             } else {
@@ -830,55 +868,73 @@ pub fn rigid_fit(
                 active[i] = false;
                 removed.push(i);
             }
-            pr = Problem::new(from, to, weights, Some(&active));
-            sol = pr.solve()?;
+            *pr = Problem::new(from, to, weights, Some(active.as_slice()));
+            *sol = pr.solve()?;
         }
+        Ok(())
     }
 
-    let Tested { res, flagged, .. } = test_pairs(
-        from,
-        to,
-        weights,
-        &active,
-        removed.is_empty(),
-        &pr,
-        &sol,
-        opts,
-    );
-    let n_used = n - removed.len();
-    let (sigma, sigma_estimate) = sigma_for(n_used, res.ss_w, opts);
-    let weak = check_degenerate(&sol, sigma, opts)?;
-    let outlier: Vec<bool> = flagged.iter().zip(&active).map(|(f, a)| !a || *f).collect();
-    let (ss, max_r, residuals) = (res.ss, res.max, res.r);
-    let rot_cov = match sol.rotation_normal().try_inverse() {
-        Some(inv) => inv * (sigma * sigma),
-        None => {
-            return Err(FitError::Degenerate {
-                reason: "the rotation is undetermined".into(),
-            });
-        }
-    };
-    let transform = transform_from_parts(&sol.r, &sol.t);
-    let mut fit = RigidFit {
-        transform,
-        residuals,
-        outlier,
-        removed,
-        n_used,
-        rms_mm: (ss / n_used as f64).sqrt(),
-        max_residual_mm: max_r,
-        sigma_mm: sigma,
-        sigma_estimate_mm: sigma_estimate,
-        sigma_estimated: opts.sigma_mm.is_none(),
-        dof: 3 * n_used - 6,
-        covariance: Matrix6::zeros(),
-        centroid: sol.centroid,
-        rotation_covariance: rot_cov,
-        centroid_covariance: Matrix3::identity() * (sigma * sigma / sol.w),
-        weak_rotation_sd_deg: weak,
-    };
-    fit.covariance = fit.covariance_about(&sol.t);
-    Ok(fit)
+    /// The fit on the final pairs: residuals, outlier flags, σ, the weak-rotation check
+    /// and the covariances.
+    fn finish(
+        self,
+        from: &[Vector3<f64>],
+        to: &[Vector3<f64>],
+        weights: Option<&[f64]>,
+        opts: &FitOptions,
+    ) -> Result<RigidFit, FitError> {
+        let Self {
+            active,
+            removed,
+            pr,
+            sol,
+        } = self;
+        let n = from.len();
+        let Tested { res, flagged, .. } = test_pairs(
+            from,
+            to,
+            weights,
+            &active,
+            removed.is_empty(),
+            &pr,
+            &sol,
+            opts,
+        );
+        let n_used = n - removed.len();
+        let (sigma, sigma_estimate) = sigma_for(n_used, res.ss_w, opts);
+        let weak = check_degenerate(&sol, sigma, opts)?;
+        let outlier: Vec<bool> = flagged.iter().zip(&active).map(|(f, a)| !a || *f).collect();
+        let (ss, max_r, residuals) = (res.ss, res.max, res.r);
+        let rot_cov = match sol.rotation_normal().try_inverse() {
+            Some(inv) => inv * (sigma * sigma),
+            None => {
+                return Err(FitError::Degenerate {
+                    reason: "the rotation is undetermined".into(),
+                });
+            }
+        };
+        let transform = transform_from_parts(&sol.r, &sol.t);
+        let mut fit = RigidFit {
+            transform,
+            residuals,
+            outlier,
+            removed,
+            n_used,
+            rms_mm: (ss / n_used as f64).sqrt(),
+            max_residual_mm: max_r,
+            sigma_mm: sigma,
+            sigma_estimate_mm: sigma_estimate,
+            sigma_estimated: opts.sigma_mm.is_none(),
+            dof: 3 * n_used - 6,
+            covariance: Matrix6::zeros(),
+            centroid: sol.centroid,
+            rotation_covariance: rot_cov,
+            centroid_covariance: Matrix3::identity() * (sigma * sigma / sol.w),
+            weak_rotation_sd_deg: weak,
+        };
+        fit.covariance = fit.covariance_about(&sol.t);
+        Ok(fit)
+    }
 }
 
 /// Residual distances of all pairs against a solution, with Σ w r², Σ r² and the largest
