@@ -212,6 +212,31 @@ impl Sender {
         }
         Ok(())
     }
+
+    /// After a stop request: sends datagrams (1 ms apart, at most 1000) until the
+    /// streamer answers with a Stop; whether one came.
+    fn send_until_stop(
+        &mut self,
+        layout: &RobLayout,
+        sen: &SenLayout,
+        state: &mut RobState,
+        out: &mut Vec<u8>,
+        buf: &mut [u8],
+    ) -> anyhow::Result<bool> {
+        for _ in 0..1000 {
+            self.ipoc += 4;
+            state.ipoc = self.ipoc;
+            out.clear();
+            layout.encode(state, out)?;
+            self.sock.send_to(out, self.server)?;
+            let (n, _) = self.sock.recv_from(buf)?;
+            if sen.decode(buf.get(..n).context("reply length")?)?.stop == Some(true) {
+                return Ok(true);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(false)
+    }
 }
 
 /// What the fake controller reports: the home pose, all values present.
@@ -381,6 +406,71 @@ fn main() -> anyhow::Result<()> {
 
     let (sender_cpu, server_cpu) = (o.pin.map(|p| p.0), o.pin.map(|p| p.1));
     pin(sender_cpu)?;
+    let mut servers = start_servers(&o, server_cpu)?;
+    let mut state = controller_state();
+    let mut out = Vec::with_capacity(2048);
+    let mut buf = vec![0u8; 65536];
+    let started = Instant::now();
+    if o.concurrent {
+        drive_concurrent(&o, &mut servers, &layout, &sen, sender_cpu)?;
+    } else {
+        drive_rounds(&o, &mut servers, &layout, &sen)?;
+    }
+    let elapsed = started.elapsed();
+    let total = if o.concurrent {
+        o.cycles
+    } else {
+        o.cycles / o.rounds * o.rounds
+    };
+
+    let mut rows = Vec::new();
+    for srv in servers {
+        let mut s = srv.sender;
+        let (handling, compute) = match srv.running {
+            Running::Echo(stop, h) => {
+                stop.store(true, Ordering::Relaxed);
+                let hist = h
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))?;
+                (hist.summary(), None)
+            }
+            Running::Stream(ctl, h) => {
+                // A streamer notices the request between datagrams and needs one more
+                // to carry its Stop: send until a Stop comes back.
+                ctl.stop("benchmark done");
+                if !s.send_until_stop(&layout, &sen, &mut state, &mut out, &mut buf)? {
+                    bail!("{}: no Stop after the stop request", srv.name);
+                }
+                let r = h
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))??;
+                if r.answered < total || r.malformed > 0 || r.end.is_none() {
+                    bail!("{}: the streamer misbehaved: {r:?}", srv.name);
+                }
+                (r.handling, Some(r.compute))
+            }
+        };
+        rows.push(Row {
+            server: srv.name,
+            baseline: srv.baseline,
+            handling,
+            compute,
+            round_trip: s.rtt.summary(),
+            late_at_4ms: s.late,
+        });
+    }
+    if o.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    print_table(&o, &rows, total, elapsed);
+    print_verdicts(&rows);
+    Ok(())
+}
+
+/// Starts the servers of this run (the spin ones only with a spin window), each with
+/// the sender that drives it.
+fn start_servers(o: &Opts, server_cpu: Option<usize>) -> anyhow::Result<Vec<Server>> {
     let mut plan: Vec<(&'static str, &'static str, (SocketAddr, Running))> = vec![
         ("echo", "echo", echo(Wait::Block, server_cpu)?),
         (
@@ -408,110 +498,68 @@ fn main() -> anyhow::Result<()> {
             sender: Sender::new(name, addr)?,
         });
     }
-    let mut state = controller_state();
-    let mut out = Vec::with_capacity(2048);
-    let mut buf = vec![0u8; 65536];
-    let started = Instant::now();
-    if o.concurrent {
-        // One paced controller per server, all at once (each on the sender CPU).
-        std::thread::scope(|scope| -> anyhow::Result<()> {
-            let mut jobs = Vec::new();
-            // Each controller in its own slot of the cycle, as separate controllers would
-            // be: datagrams of different servers never arrive together.
-            let slot = o.period / u32::try_from(servers.len()).unwrap_or(1).max(1);
-            let t0 = Instant::now() + Duration::from_millis(20);
-            for (i, srv) in servers.iter_mut().enumerate() {
-                let check = matches!(srv.running, Running::Stream(..)).then(|| sen.clone());
-                let (layout, s) = (layout.clone(), &mut srv.sender);
-                let n = o.cycles;
-                let timing = (o.period, t0 + slot * u32::try_from(i).unwrap_or(0));
-                jobs.push(scope.spawn(move || -> anyhow::Result<()> {
-                    pin(sender_cpu)?;
-                    s.drive(n, timing, &layout, check.as_ref())
-                }));
-            }
-            for j in jobs {
-                j.join()
-                    .map_err(|_| anyhow::anyhow!("a sender panicked"))??;
-            }
-            Ok(())
-        })?;
-    } else {
-        let per_round = o.cycles / o.rounds;
-        for _round in 0..o.rounds {
-            for srv in &mut servers {
-                let check = matches!(srv.running, Running::Stream(..)).then_some(&sen);
-                srv.sender
-                    .drive(per_round, (o.period, Instant::now()), &layout, check)?;
-                if srv.name.ends_with("-spin") {
-                    // Let it fall back to sleeping before the next server's turn: two
-                    // threads spinning on the servers' CPU would share it by time slices.
-                    std::thread::sleep(o.spin + Duration::from_millis(2));
-                }
+    Ok(servers)
+}
+
+/// Drives every server at once: one paced controller per server (each on the sender
+/// CPU).
+fn drive_concurrent(
+    o: &Opts,
+    servers: &mut [Server],
+    layout: &RobLayout,
+    sen: &SenLayout,
+    sender_cpu: Option<usize>,
+) -> anyhow::Result<()> {
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let mut jobs = Vec::new();
+        // Each controller in its own slot of the cycle, as separate controllers would
+        // be: datagrams of different servers never arrive together.
+        let slot = o.period / u32::try_from(servers.len()).unwrap_or(1).max(1);
+        let t0 = Instant::now() + Duration::from_millis(20);
+        for (i, srv) in servers.iter_mut().enumerate() {
+            let check = matches!(srv.running, Running::Stream(..)).then(|| sen.clone());
+            let (layout, s) = (layout.clone(), &mut srv.sender);
+            let n = o.cycles;
+            let timing = (o.period, t0 + slot * u32::try_from(i).unwrap_or(0));
+            jobs.push(scope.spawn(move || -> anyhow::Result<()> {
+                pin(sender_cpu)?;
+                s.drive(n, timing, &layout, check.as_ref())
+            }));
+        }
+        for j in jobs {
+            j.join()
+                .map_err(|_| anyhow::anyhow!("a sender panicked"))??;
+        }
+        Ok(())
+    })
+}
+
+/// Drives the servers in turns, `o.rounds` interleaved rounds of `cycles / rounds` each.
+fn drive_rounds(
+    o: &Opts,
+    servers: &mut [Server],
+    layout: &RobLayout,
+    sen: &SenLayout,
+) -> anyhow::Result<()> {
+    let per_round = o.cycles / o.rounds;
+    for _round in 0..o.rounds {
+        for srv in &mut *servers {
+            let check = matches!(srv.running, Running::Stream(..)).then_some(sen);
+            srv.sender
+                .drive(per_round, (o.period, Instant::now()), layout, check)?;
+            if srv.name.ends_with("-spin") {
+                // Let it fall back to sleeping before the next server's turn: two
+                // threads spinning on the servers' CPU would share it by time slices.
+                std::thread::sleep(o.spin + Duration::from_millis(2));
             }
         }
     }
-    let elapsed = started.elapsed();
-    let total = if o.concurrent {
-        o.cycles
-    } else {
-        o.cycles / o.rounds * o.rounds
-    };
+    Ok(())
+}
 
-    let mut rows = Vec::new();
-    for srv in servers {
-        let mut s = srv.sender;
-        let (handling, compute) = match srv.running {
-            Running::Echo(stop, h) => {
-                stop.store(true, Ordering::Relaxed);
-                let hist = h
-                    .join()
-                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))?;
-                (hist.summary(), None)
-            }
-            Running::Stream(ctl, h) => {
-                // A streamer notices the request between datagrams and needs one more
-                // to carry its Stop: send until a Stop comes back.
-                ctl.stop("benchmark done");
-                let mut stopped = false;
-                for _ in 0..1000 {
-                    s.ipoc += 4;
-                    state.ipoc = s.ipoc;
-                    out.clear();
-                    layout.encode(&state, &mut out)?;
-                    s.sock.send_to(&out, s.server)?;
-                    let (n, _) = s.sock.recv_from(&mut buf)?;
-                    if sen.decode(buf.get(..n).context("reply length")?)?.stop == Some(true) {
-                        stopped = true;
-                        break;
-                    }
-                    std::thread::sleep(Duration::from_millis(1));
-                }
-                if !stopped {
-                    bail!("{}: no Stop after the stop request", srv.name);
-                }
-                let r = h
-                    .join()
-                    .map_err(|_| anyhow::anyhow!("{}: thread panicked", srv.name))??;
-                if r.answered < total || r.malformed > 0 || r.end.is_none() {
-                    bail!("{}: the streamer misbehaved: {r:?}", srv.name);
-                }
-                (r.handling, Some(r.compute))
-            }
-        };
-        rows.push(Row {
-            server: srv.name,
-            baseline: srv.baseline,
-            handling,
-            compute,
-            round_trip: s.rtt.summary(),
-            late_at_4ms: s.late,
-        });
-    }
-    if o.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
-        return Ok(());
-    }
+/// Prints the run's header, each server's handling and round trip, and the streamers'
+/// compute share.
+fn print_table(o: &Opts, rows: &[Row], total: u64, elapsed: Duration) {
     println!(
         "RSI latency on loopback: {total} cycles per server {}, period {} µs, spin {} µs, {}, {:.1} s",
         if o.concurrent {
@@ -533,27 +581,36 @@ fn main() -> anyhow::Result<()> {
         "round trip µs p50 / p99 / p99.9 / max",
         "late@4ms"
     );
-    let f = |s: &Summary| {
-        format!(
-            "{:.1} / {:.1} / {:.1} / {:.0}",
-            s.p50_us, s.p99_us, s.p999_us, s.max_us
-        )
-    };
-    for r in &rows {
+    for r in rows {
         println!(
             "{:<11} {:>34} | {:>34} | {:>8}",
             r.server,
-            f(&r.handling),
-            f(&r.round_trip),
+            quantiles(&r.handling),
+            quantiles(&r.round_trip),
             r.late_at_4ms
         );
     }
-    for r in &rows {
+    for r in rows {
         if let Some(c) = &r.compute {
-            println!("{:<11} compute (to reply written) µs {}", r.server, f(c));
+            println!(
+                "{:<11} compute (to reply written) µs {}",
+                r.server,
+                quantiles(c)
+            );
         }
     }
-    // The targets, per streamer, against the echo waiting the same way.
+}
+
+/// `p50 / p99 / p99.9 / max` of a summary, in µs.
+fn quantiles(s: &Summary) -> String {
+    format!(
+        "{:.1} / {:.1} / {:.1} / {:.0}",
+        s.p50_us, s.p99_us, s.p999_us, s.max_us
+    )
+}
+
+/// Prints the targets, per streamer, against the echo waiting the same way.
+fn print_verdicts(rows: &[Row]) {
     for r in rows.iter().filter(|r| r.server != r.baseline) {
         let Some(b) = rows.iter().find(|b| b.server == r.baseline) else {
             continue;
@@ -579,5 +636,4 @@ fn main() -> anyhow::Result<()> {
             verdict(r.late_at_4ms == 0)
         );
     }
-    Ok(())
 }

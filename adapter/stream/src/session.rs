@@ -371,6 +371,37 @@ impl Streamer {
     /// neither all of `RKorr.X..C` nor all of `AK.A1..A6` (or not the ones `mode` asks for),
     /// or one that sends no pose the mode can use.
     pub fn new(config: &RsiConfig, settings: Settings, target: Target) -> Result<Self, Error> {
+        let mode = Self::checked_mode(config, &settings)?;
+        let report = Self::initial_report(mode, &settings);
+        Ok(Self {
+            layout: SenLayout::from_config(config),
+            mode,
+            has_stop: receives(config, "Stop"),
+            in_base: target.in_base(),
+            delta: target.delta,
+            peer: settings.controller.filter(|a| a.port() != 0),
+            candidate: None,
+            ignored: [0; 3],
+            seen_at: None,
+            settings,
+            held: ZERO,
+            held_ak: [0.0; 6],
+            pending: None,
+            desired: ZERO,
+            rob: RobState::default(),
+            reply: SenReply::default(),
+            last_ipoc: None,
+            last_rx: None,
+            phase: Phase::Waiting,
+            hist: Histogram::new(),
+            compute: Histogram::new(),
+            report,
+        })
+    }
+
+    /// The correction mode (`settings.mode` or the config's), refusing invalid limits, a
+    /// zero cycle, `ONLYSEND` and a config without what the mode needs.
+    fn checked_mode(config: &RsiConfig, settings: &Settings) -> Result<Mode, Error> {
         if let Some(n) = settings.limits.invalid() {
             return Err(Error::Config(format!("rsi.{n} must be finite and > 0")));
         }
@@ -407,7 +438,12 @@ impl Streamer {
                 "{mode:?} correction needs {need} in the RSI config"
             )));
         }
-        let report = Report {
+        Ok(mode)
+    }
+
+    /// The report of a stream that has not started: nothing received, no correction.
+    fn initial_report(mode: Mode, settings: &Settings) -> Report {
+        Report {
             mode,
             controller: settings
                 .controller
@@ -446,31 +482,7 @@ impl Streamer {
             max_rotation_deg: 0.0,
             max_axis_deg: 0.0,
             limits: settings.limits,
-        };
-        Ok(Self {
-            layout: SenLayout::from_config(config),
-            mode,
-            has_stop: receives(config, "Stop"),
-            in_base: target.in_base(),
-            delta: target.delta,
-            peer: settings.controller.filter(|a| a.port() != 0),
-            candidate: None,
-            ignored: [0; 3],
-            seen_at: None,
-            settings,
-            held: ZERO,
-            held_ak: [0.0; 6],
-            pending: None,
-            desired: ZERO,
-            rob: RobState::default(),
-            reply: SenReply::default(),
-            last_ipoc: None,
-            last_rx: None,
-            phase: Phase::Waiting,
-            hist: Histogram::new(),
-            compute: Histogram::new(),
-            report,
-        })
+        }
     }
 
     /// The correction mode.
