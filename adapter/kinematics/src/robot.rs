@@ -498,6 +498,15 @@ impl RobotModel {
         let r = rot.matrix();
         let p = pose.translation.vector;
         let w = p - g.flange_offset * r.column(0);
+        let (arms, n_arms) = self.branches_in_status(&w, status)?;
+        self.wrists_in_status(r, &arms[..n_arms], status)
+    }
+
+    /// The shoulder/elbow branches of [`solve_in_status`](Self::solve_in_status) for the
+    /// wrist centre `w`, in `solve`'s order (see [`Branch`]); `None` when two of them
+    /// are within `solve`'s duplicate test or a joint has several candidates.
+    fn branches_in_status(&self, w: &Vector3<f64>, status: u8) -> Option<([Branch; 4], usize)> {
+        let g = &self.geometry;
         let rho = w.x.hypot(w.y);
         let q1_front = if rho < SINGULAR_EPS {
             0.0
@@ -556,6 +565,18 @@ impl RobotModel {
                 n_arms += 1;
             }
         }
+        Some((arms, n_arms))
+    }
+
+    /// The wrists of the wanted branches `arms` for the flange rotation `r`, those with
+    /// Status bit 2 of `status`, without duplicates; `None` when two flips are alike in
+    /// A5 or a joint has several candidates.
+    fn wrists_in_status(
+        &self,
+        r: &Matrix3<f64>,
+        arms: &[Branch],
+        status: u8,
+    ) -> Option<([[f64; 6]; 8], usize)> {
         let mut out = [[0.0; 6]; 8];
         let mut n = 0;
         let mut push = |q: [f64; 6], out: &mut [[f64; 6]; 8]| {
@@ -564,7 +585,7 @@ impl RobotModel {
                 n += 1;
             }
         };
-        for (rad, deg, wanted) in &arms[..n_arms] {
+        for (rad, deg, wanted) in arms {
             if !wanted {
                 continue;
             }
@@ -733,6 +754,10 @@ fn wrist_status_bit(a5_deg: f64) -> u8 {
 fn forearm_polar(g: &Geometry) -> (f64, f64) {
     (g.forearm.hypot(g.a4_drop), (-g.a4_drop).atan2(g.forearm))
 }
+
+/// A shoulder/elbow branch of [`RobotModel::solve_in_status`]: A1..A3 in rad, in
+/// degrees, and whether its Status bits 0 and 1 are the wanted ones.
+type Branch = ([f64; 3], [f64; 3], bool);
 
 /// Wrist angles (A4, A5, A6 in rad) solving Rx(−q4)·Ry(q5)·Rx(−q6) = m: two flips, or
 /// one solution at the singularity (A4 from the hint, else 0).
