@@ -120,8 +120,8 @@ struct Sender {
 }
 
 impl Sender {
-    fn new(name: &'static str, server: SocketAddr) -> anyhow::Result<Self> {
-        let sock = UdpSocket::bind("127.0.0.1:0")?;
+    /// A sender on the bound `sock` (its address is the server's controller) to `server`.
+    fn new(name: &'static str, sock: UdpSocket, server: SocketAddr) -> anyhow::Result<Self> {
         sock.set_read_timeout(Some(Duration::from_secs(1)))?;
         Ok(Self {
             name,
@@ -303,14 +303,15 @@ fn echo_server(
     Ok((addr, h))
 }
 
-fn streamer(config: &RsiConfig) -> anyhow::Result<Streamer> {
+/// A streamer that answers only `controller` (the benchmark's sender: no lock-on wait).
+fn streamer(config: &RsiConfig, controller: SocketAddr) -> anyhow::Result<Streamer> {
     let settings = Settings {
         limits: Limits::default(),
         mode: None,
         cycle_ms: 4,
         // The servers idle while the others take their round.
         link_timeout: Duration::from_secs(600),
-        controller: None,
+        controller: Some(controller),
         model: RobotModel::kr500_r2830(),
     };
     let delta = Kuka::new(2.4, -1.7, 0.9, 0.05, -0.03, 0.08).to_transform();
@@ -360,11 +361,12 @@ fn stream_thread(
     config: &RsiConfig,
     wait: Wait,
     cpu: Option<usize>,
+    controller: SocketAddr,
 ) -> anyhow::Result<(SocketAddr, Running)> {
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     let addr = sock.local_addr()?;
     let ctl = Control::new();
-    let s = streamer(config)?;
+    let s = streamer(config, controller)?;
     let c = ctl.clone();
     let h = std::thread::spawn(move || {
         pin(cpu)?;
@@ -373,12 +375,16 @@ fn stream_thread(
     Ok((addr, Running::Stream(ctl, h)))
 }
 
-fn stream_tokio(config: &RsiConfig, cpu: Option<usize>) -> anyhow::Result<(SocketAddr, Running)> {
+fn stream_tokio(
+    config: &RsiConfig,
+    cpu: Option<usize>,
+    controller: SocketAddr,
+) -> anyhow::Result<(SocketAddr, Running)> {
     let std_sock = UdpSocket::bind("127.0.0.1:0")?;
     std_sock.set_nonblocking(true)?;
     let addr = std_sock.local_addr()?;
     let ctl = Control::new();
-    let s = streamer(config)?;
+    let s = streamer(config, controller)?;
     let c = ctl.clone();
     let h = std::thread::spawn(move || -> anyhow::Result<_> {
         pin(cpu)?;
@@ -468,34 +474,43 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What one server of a run is.
+#[derive(Clone, Copy)]
+enum Kind {
+    Echo(Wait),
+    Thread(Wait),
+    Tokio,
+}
+
 /// Starts the servers of this run (the spin ones only with a spin window), each with
-/// the sender that drives it.
+/// the sender that drives it. Each sender's socket is bound first and named as its
+/// streamer's controller address, as `rsi.controller` names the real controller: the
+/// streamer answers it from the first datagram instead of waiting to lock on.
 fn start_servers(o: &Opts, server_cpu: Option<usize>) -> anyhow::Result<Vec<Server>> {
-    let mut plan: Vec<(&'static str, &'static str, (SocketAddr, Running))> = vec![
-        ("echo", "echo", echo(Wait::Block, server_cpu)?),
-        (
-            "thread",
-            "echo",
-            stream_thread(&o.config, Wait::Block, server_cpu)?,
-        ),
-        ("tokio", "echo", stream_tokio(&o.config, server_cpu)?),
+    let mut plan: Vec<(&'static str, &'static str, Kind)> = vec![
+        ("echo", "echo", Kind::Echo(Wait::Block)),
+        ("thread", "echo", Kind::Thread(Wait::Block)),
+        ("tokio", "echo", Kind::Tokio),
     ];
     if !o.spin.is_zero() {
         let w = Wait::Spin(o.spin);
-        plan.push(("echo-spin", "echo-spin", echo(w, server_cpu)?));
-        plan.push((
-            "thread-spin",
-            "echo-spin",
-            stream_thread(&o.config, w, server_cpu)?,
-        ));
+        plan.push(("echo-spin", "echo-spin", Kind::Echo(w)));
+        plan.push(("thread-spin", "echo-spin", Kind::Thread(w)));
     }
     let mut servers = Vec::new();
-    for (name, baseline, (addr, running)) in plan {
+    for (name, baseline, kind) in plan {
+        let sock = UdpSocket::bind("127.0.0.1:0")?;
+        let me = sock.local_addr()?;
+        let (addr, running) = match kind {
+            Kind::Echo(w) => echo(w, server_cpu)?,
+            Kind::Thread(w) => stream_thread(&o.config, w, server_cpu, me)?,
+            Kind::Tokio => stream_tokio(&o.config, server_cpu, me)?,
+        };
         servers.push(Server {
             name,
             baseline,
             running,
-            sender: Sender::new(name, addr)?,
+            sender: Sender::new(name, sock, addr)?,
         });
     }
     Ok(servers)
