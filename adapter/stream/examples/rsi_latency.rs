@@ -405,22 +405,23 @@ fn echo(wait: Wait, cpu: Option<usize>) -> anyhow::Result<(SocketAddr, Running)>
     Ok((addr, Running::Echo(stop, h)))
 }
 
-fn main() -> anyhow::Result<()> {
-    let o = parse()?;
+/// One run: every server driven as `o` says, stopped, and its row (an error when a
+/// streamer missed a datagram, answered one malformed or did not stop).
+fn measure(o: &Opts) -> anyhow::Result<(Vec<Row>, u64, Duration)> {
     let sen = SenLayout::from_config(&o.config);
     let layout = RobLayout::from_config(&o.config);
 
     let (sender_cpu, server_cpu) = (o.pin.map(|p| p.0), o.pin.map(|p| p.1));
     pin(sender_cpu)?;
-    let mut servers = start_servers(&o, server_cpu)?;
+    let mut servers = start_servers(o, server_cpu)?;
     let mut state = controller_state();
     let mut out = Vec::with_capacity(2048);
     let mut buf = vec![0u8; 65536];
     let started = Instant::now();
     if o.concurrent {
-        drive_concurrent(&o, &mut servers, &layout, &sen, sender_cpu)?;
+        drive_concurrent(o, &mut servers, &layout, &sen, sender_cpu)?;
     } else {
-        drive_rounds(&o, &mut servers, &layout, &sen)?;
+        drive_rounds(o, &mut servers, &layout, &sen)?;
     }
     let elapsed = started.elapsed();
     let total = if o.concurrent {
@@ -465,6 +466,12 @@ fn main() -> anyhow::Result<()> {
             late_at_4ms: s.late,
         });
     }
+    Ok((rows, total, elapsed))
+}
+
+fn main() -> anyhow::Result<()> {
+    let o = parse()?;
+    let (rows, total, elapsed) = measure(&o)?;
     if o.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
@@ -650,5 +657,37 @@ fn print_verdicts(rows: &[Row]) {
             b.late_at_4ms,
             verdict(r.late_at_4ms == 0)
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A short run on loopback, unpinned and without the spin servers: every server
+    /// answers every datagram (`measure` refuses a streamer that missed one, answered
+    /// one malformed or did not stop), so the benchmark cannot silently stop working.
+    #[test]
+    fn every_server_answers_every_datagram_of_a_short_run() -> anyhow::Result<()> {
+        let o = Opts {
+            cycles: 300,
+            rounds: 3,
+            period: Duration::ZERO,
+            config: RsiConfig::adapter_default("127.0.0.1", 0),
+            spin: Duration::ZERO,
+            pin: None,
+            concurrent: false,
+            json: false,
+        };
+        let (rows, total, _) = measure(&o)?;
+        let names: Vec<&str> = rows.iter().map(|r| r.server).collect();
+        assert_eq!(names, ["echo", "thread", "tokio"]);
+        assert_eq!(total, 300);
+        for r in &rows {
+            // The sender times every reply it got: one per cycle (the streamers' Stop
+            // exchange after the run is not timed).
+            assert_eq!(r.round_trip.count, total, "{}", r.server);
+        }
+        Ok(())
     }
 }
