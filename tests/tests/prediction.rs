@@ -12,7 +12,7 @@ use reentry_fixtures::truth::SimConfig;
 use reentry_station::advisor::MAX_CHANGE_FACTOR;
 use reentry_station::station::{Prediction, ReentryFile, StationFile};
 use reentry_station::workflow::run::{
-    Frames, Plausibility, StageOptions, run_calibrate, run_compensate, run_validate,
+    Frames, Plausibility, StageOptions, ValidateRun, run_calibrate, run_compensate, run_validate,
 };
 use reentry_station::workflow::{Silent, WorkflowError};
 use std::path::Path;
@@ -68,10 +68,12 @@ async fn station_run(
         &cell,
         &opts,
         &station,
-        &Frames::Compensated(reentry.clone()),
-        "compensated",
-        poses,
-        vseed,
+        &ValidateRun {
+            frames: &Frames::Compensated(reentry.clone()),
+            label: "compensated",
+            poses,
+            seed: vseed,
+        },
         &mut dev,
         &Silent,
     )

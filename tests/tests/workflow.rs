@@ -15,7 +15,7 @@ use reentry_station::measure::MeasureError;
 use reentry_station::workflow::journal::Journal;
 use reentry_station::workflow::run::{
     Devices, Frames, Instruments, Plausibility, StageOptions, TOOL_TOLERANCE_MM, ToolAction,
-    journal_path, measurements_path, run_calibrate, run_compensate, run_validate,
+    ValidateRun, journal_path, measurements_path, run_calibrate, run_compensate, run_validate,
 };
 use reentry_station::workflow::{Progress, Silent, WorkflowError};
 use std::path::{Path, PathBuf};
@@ -151,10 +151,12 @@ async fn every_validation_pose_and_scan_is_in_the_home_configuration() -> Result
             &cell,
             &o,
             &station,
-            &Frames::Station,
-            &format!("seed{seed}"),
-            50,
-            seed,
+            &ValidateRun {
+                frames: &Frames::Station,
+                label: &format!("seed{seed}"),
+                poses: 50,
+                seed,
+            },
             &mut dev,
             &Silent,
         )
@@ -188,10 +190,12 @@ async fn every_validation_pose_and_scan_is_in_the_home_configuration() -> Result
         &flipped,
         &o,
         &station,
-        &Frames::Station,
-        "flipped",
-        50,
-        101,
+        &ValidateRun {
+            frames: &Frames::Station,
+            label: "flipped",
+            poses: 50,
+            seed: 101,
+        },
         &mut dev,
         &Silent,
     )
@@ -613,10 +617,12 @@ async fn tool_check(endpoint: EkiEndpoint) -> Result<()> {
         &cell,
         &opts(&file, false),
         &station,
-        &Frames::Station,
-        "again",
-        2,
-        5,
+        &ValidateRun {
+            frames: &Frames::Station,
+            label: "again",
+            poses: 2,
+            seed: 5,
+        },
         &mut dev,
         &Silent,
     )

@@ -2232,7 +2232,7 @@ impl<'a> Checker<'a> {
                 line,
                 format!("`{n}` is a routine, not a variable"),
             )),
-            Some(Name::Signal(d, a, b)) => self.signal_place(&file, line, n, d, a, b, write),
+            Some(Name::Signal(d, a, b)) => self.signal_place((&file, line), n, (d, a, b), write),
             Some(Name::Analog(ch)) => self.analog_place(ctx, &file, line, n, ch),
             None if n.starts_with('$') => Err(self.unknown_sys(&file, line, n)),
             None => Err(cerr(&file, line, format!("`{n}` is not declared"))),
@@ -2312,17 +2312,13 @@ impl<'a> Checker<'a> {
         ))
     }
 
-    /// The place of a SIGNAL: one bit is that `$IN[n]`/`$OUT[n]` (BOOL); a range is an
-    /// INT over its bits.
-    #[allow(clippy::too_many_arguments)]
+    /// The place of a SIGNAL `n` over bits `a..=b` of `d` (its declaration, `(d, a, b)`):
+    /// one bit is that `$IN[n]`/`$OUT[n]` (BOOL); a range is an INT over its bits.
     fn signal_place(
         &self,
-        file: &Arc<str>,
-        line: u32,
+        (file, line): (&Arc<str>, u32),
         n: &str,
-        d: Dyn,
-        a: usize,
-        b: usize,
+        (d, a, b): (Dyn, usize, usize),
         write: bool,
     ) -> Result<(Place, Type)> {
         if write && d == Dyn::In {

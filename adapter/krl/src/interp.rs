@@ -363,6 +363,29 @@ fn opt_u8(v: Option<&Value>) -> Option<u8> {
     }
 }
 
+/// A place a value is stored into: its root, the element offsets within it, and the
+/// name its errors give.
+#[derive(Clone, Copy)]
+struct Slot<'a> {
+    root: Root,
+    offs: &'a [usize],
+    name: &'a str,
+}
+
+/// How a value is stored: replacing the place, or merged into it field by field (an
+/// aggregate that names only some fields).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Store {
+    Replace,
+    Merge,
+}
+
+impl Store {
+    /// `Merge` for a merging statement, else `Replace`.
+    fn merging(merge: bool) -> Self {
+        if merge { Self::Merge } else { Self::Replace }
+    }
+}
 impl<'p> Interpreter<'p> {
     /// A fresh state: every variable at its declared initial value, outputs off, timers
     /// stopped at 0.
@@ -487,11 +510,13 @@ impl<'p> Interpreter<'p> {
             self.write(
                 host,
                 &mut f,
-                p.root,
-                &offs,
+                Slot {
+                    root: p.root,
+                    offs: &offs,
+                    name: &p.name,
+                },
                 v,
-                matches!(st.s, S::Merge(..)),
-                &p.name,
+                Store::merging(matches!(st.s, S::Merge(..))),
             )
         })();
         res.map_err(|e| into_error(e, &Arc::from("<host>"), 1))
@@ -575,7 +600,17 @@ impl<'p> Interpreter<'p> {
         }
         for (root, offs, k) in outs {
             let v = std::mem::replace(&mut frame.locals[k], Value::Unset);
-            self.write(host, caller, root, &offs, v, false, "OUT parameter")?;
+            self.write(
+                host,
+                caller,
+                Slot {
+                    root,
+                    offs: &offs,
+                    name: "OUT parameter",
+                },
+                v,
+                Store::Replace,
+            )?;
         }
         Ok(ret)
     }
@@ -635,11 +670,13 @@ impl<'p> Interpreter<'p> {
                 self.write(
                     host,
                     f,
-                    p.root,
-                    &offs,
+                    Slot {
+                        root: p.root,
+                        offs: &offs,
+                        name: &p.name,
+                    },
                     v,
-                    matches!(st.s, S::Merge(..)),
-                    &p.name,
+                    Store::merging(matches!(st.s, S::Merge(..))),
                 )?;
             }
             S::Eval(e) => {
@@ -753,7 +790,17 @@ impl<'p> Interpreter<'p> {
         let step = i64::from(range.step);
         while (step > 0 && i <= i64::from(b)) || (step < 0 && i >= i64::from(b)) {
             let offs = self.offsets(host, f, &p.steps)?;
-            self.write(host, f, p.root, &offs, Value::Int(i as i32), false, &p.name)?;
+            self.write(
+                host,
+                f,
+                Slot {
+                    root: p.root,
+                    offs: &offs,
+                    name: &p.name,
+                },
+                Value::Int(i as i32),
+                Store::Replace,
+            )?;
             match self.block(host, f, body)? {
                 Flow::Next => {}
                 Flow::Exit => return Ok(Flow::Next),
@@ -765,7 +812,17 @@ impl<'p> Interpreter<'p> {
         // The counter holds the first value that failed the test, as on the controller.
         if let Ok(v) = i32::try_from(i) {
             let offs = self.offsets(host, f, &p.steps)?;
-            self.write(host, f, p.root, &offs, Value::Int(v), false, &p.name)?;
+            self.write(
+                host,
+                f,
+                Slot {
+                    root: p.root,
+                    offs: &offs,
+                    name: &p.name,
+                },
+                Value::Int(v),
+                Store::Replace,
+            )?;
         }
         Ok(Flow::Next)
     }
@@ -984,12 +1041,32 @@ impl<'p> Interpreter<'p> {
             let v = self.eval_expr(host, f, e)?;
             let offs = self.offsets(host, f, &p.steps)?;
             let old = self.read_raw(host, f, p.root, &offs, &p.name)?;
-            self.write(host, f, p.root, &offs, v, *merge, &p.name)?;
+            self.write(
+                host,
+                f,
+                Slot {
+                    root: p.root,
+                    offs: &offs,
+                    name: &p.name,
+                },
+                v,
+                Store::merging(*merge),
+            )?;
             saved.push((p, offs, old));
         }
         let res = self.motion_resolved(host, f, m, loc);
         for (p, offs, old) in saved.into_iter().rev() {
-            self.write(host, f, p.root, &offs, old, false, &p.name)?;
+            self.write(
+                host,
+                f,
+                Slot {
+                    root: p.root,
+                    offs: &offs,
+                    name: &p.name,
+                },
+                old,
+                Store::Replace,
+            )?;
         }
         res
     }
@@ -1610,17 +1687,18 @@ impl<'p> Interpreter<'p> {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// Store `v` into the place `slot` (a variable, a system variable or a SIGNAL), as
+    /// `how` says.
     fn write(
         &mut self,
         host: &mut dyn Host,
         f: &mut Frame,
-        root: Root,
-        offs: &[usize],
+        slot: Slot<'_>,
         v: Value,
-        merge: bool,
-        name: &str,
+        how: Store,
     ) -> R<()> {
+        let Slot { root, offs, name } = slot;
+        let merge = how == Store::Merge;
         if let Root::Dyn(d) = root {
             let Some(&i) = offs.first() else {
                 return rt(format!("`{name}` must be written element by element"));
@@ -2146,7 +2224,17 @@ impl<'p> Interpreter<'p> {
     ) -> R<()> {
         for (root, offs, k, pname) in outs {
             let v = std::mem::replace(&mut vals[k], Value::Unset);
-            self.write(host, f, root, &offs, v, false, &pname)?;
+            self.write(
+                host,
+                f,
+                Slot {
+                    root,
+                    offs: &offs,
+                    name: &pname,
+                },
+                v,
+                Store::Replace,
+            )?;
         }
         Ok(())
     }

@@ -8,7 +8,7 @@ use super::calibrate::{Bars, checked_poses, note_resume, print_tool, runtime, st
 use reentry_station::cell::Cell;
 use reentry_station::station::{Accept, ReentryFile, StationFile, unix_now};
 use reentry_station::workflow::run::{
-    Devices, Frames, Instruments, StageOptions, journal_path, run_validate,
+    Devices, Frames, Instruments, StageOptions, ValidateRun, journal_path, run_validate,
 };
 use serde_json::json;
 use std::path::PathBuf;
@@ -79,7 +79,17 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let (v, tool) = runtime()?.block_on(async {
         let mut dev = Devices::connect(&cell, Instruments::TRACKER).await?;
         let v = run_validate(
-            &cell, &opts, &a.station, &frames, label, poses, seed, &mut dev, &bars,
+            &cell,
+            &opts,
+            &a.station,
+            &ValidateRun {
+                frames: &frames,
+                label,
+                poses,
+                seed,
+            },
+            &mut dev,
+            &bars,
         )
         .await?;
         anyhow::Ok((v, dev.tool_report().cloned()))

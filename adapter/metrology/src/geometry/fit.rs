@@ -848,7 +848,7 @@ impl ActiveSet {
         } = self;
         for _ in 0..n {
             let n_act = n - removed.len();
-            let t = test_pairs(from, to, weights, active, removed.is_empty(), pr, sol, opts);
+            let t = test_pairs(from, to, weights, active, pr, sol, opts);
             let worst: Vec<usize> = if n_act > LOO_MAX {
                 (0..n).filter(|&i| t.flagged[i]).collect()
             } else {
@@ -890,16 +890,7 @@ impl ActiveSet {
             sol,
         } = self;
         let n = from.len();
-        let Tested { res, flagged, .. } = test_pairs(
-            from,
-            to,
-            weights,
-            &active,
-            removed.is_empty(),
-            &pr,
-            &sol,
-            opts,
-        );
+        let Tested { res, flagged, .. } = test_pairs(from, to, weights, &active, &pr, &sol, opts);
         let n_used = n - removed.len();
         let (sigma, sigma_estimate) = sigma_for(n_used, res.ss_w, opts);
         let weak = check_degenerate(&sol, sigma, opts)?;
@@ -986,10 +977,9 @@ struct Lanes {
 }
 
 /// One chunk of the residual pass over active pairs: residuals into `r`, test flags
-/// (w·r²·k > 1) into `flags` when `test`. Groups of four pairs: their squared residuals,
+/// (w·r²·k > 1) into `flags` when testing with `outlier_k` = k. Groups of four pairs: their squared residuals,
 /// sums, square roots and flags are computed together, so the data are read once and the
 /// lanes stay independent.
-#[allow(clippy::too_many_arguments)]
 fn residual_chunk(
     one: &Residual,
     from: &[Vector3<f64>],
@@ -997,8 +987,7 @@ fn residual_chunk(
     weights: Option<&[f64]>,
     r: &mut [f64],
     flags: &mut [bool],
-    test: bool,
-    k: f64,
+    outlier_k: Option<f64>,
 ) -> Lanes {
     let mut l = Lanes::default();
     let (fc, tc, mut rc) = (
@@ -1035,7 +1024,9 @@ fn residual_chunk(
                 ro[i] = d2[i].sqrt();
             }
         }
-        if test && let Some(fo) = fl.next() {
+        if let Some(k) = outlier_k
+            && let Some(fo) = fl.next()
+        {
             for i in 0..4 {
                 fo[i] = w[i] * d2[i] * k > 1.0;
             }
@@ -1050,7 +1041,7 @@ fn residual_chunk(
         l.sw[0] += w * v;
         l.mx[0] = if v > l.mx[0] { v } else { l.mx[0] };
         r[tail + j] = v.sqrt();
-        if test {
+        if let Some(k) = outlier_k {
             flags[tail + j] = w * v * k > 1.0;
         }
     }
@@ -1078,7 +1069,7 @@ fn residuals_of(
         // order: the same result on any number of threads.
         let job = |(i, ((f, t), (rc, fc))): (usize, (Pts<'_>, Outs<'_>))| {
             let w = weights.map(|w| &w[i * CHUNK..i * CHUNK + f.len()]);
-            residual_chunk(&one, f, t, w, rc, fc, test, k)
+            residual_chunk(&one, f, t, w, rc, fc, test_k)
         };
         // Without the test the flag chunks are empty slices.
         let parts: Vec<Lanes> = if n >= PARALLEL_MIN {
@@ -1156,19 +1147,18 @@ struct Tested {
 /// Residuals and the outlier test in as few passes as possible: above [`LOO_MAX`] the
 /// plain test's threshold is known before the residual pass (σ given, or estimated from
 /// the accumulated sums) and is applied in it; otherwise leave-one-out.
-#[allow(clippy::too_many_arguments)]
 fn test_pairs(
     from: &[Vector3<f64>],
     to: &[Vector3<f64>],
     weights: Option<&[f64]>,
     active: &[bool],
-    all_active: bool,
     pr: &Problem,
     sol: &Solution,
     opts: &FitOptions,
 ) -> Tested {
     let n = from.len();
     let n_act = active.iter().filter(|&&a| a).count();
+    let all_active = n_act == n;
     if n_act > LOO_MAX {
         let chi = stats::chi2_quantile(3.0, 1.0 - opts.outlier_alpha / n_act as f64);
         let dof = (3 * n_act - 6) as f64;
@@ -1550,7 +1540,7 @@ mod tests {
         let mut r1 = vec![0.0; from.len()];
         let mut f1 = vec![false; from.len()];
         let one = Residual::new(&sol);
-        let l = residual_chunk(&one, &from, &to, Some(&w), &mut r1, &mut f1, true, k);
+        let l = residual_chunk(&one, &from, &to, Some(&w), &mut r1, &mut f1, Some(k));
         assert_eq!(res.r, r1);
         assert_eq!(res.flags.as_deref(), Some(&f1[..]));
         let flagged = f1.iter().filter(|&&f| f).count();

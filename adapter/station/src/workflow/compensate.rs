@@ -94,27 +94,38 @@ pub fn check_plausible(dt: &Transform, limits: &CompensationSection) -> Result<(
 
 pub(crate) use super::sequence::Scans;
 
-/// Scan `holes` as a compensation does (journal stage `stage`): the TCP at each scan pose
-/// (computed with the calibrated `b_t_p`), GET_POSE, the scanner's reading; returns the
-/// nominal p_i = B_T_P·P_i and the measured q_i = B'_T_T·T_p, in hole order. With a
-/// `tracker` it also reads the reflector at the TCP at each scan pose, before the scan
-/// (journal stage [`super::sequence::tcp_stage`]). A hole the journal already holds is neither visited nor
-/// measured again; when an interrupted run journalled only one reading of a pose, the arm
-/// goes there again for the other (the two then stand on two arrivals, apart by the arm's
-/// repeatability).
-#[allow(clippy::too_many_arguments)]
+/// Which holes a scan visits, planned with which frame, under which journal stage.
+#[derive(Clone, Copy)]
+pub(crate) struct ScanJob<'a> {
+    /// The calibrated B_T_P every scan pose is computed from.
+    pub b_t_p: &'a Transform,
+    /// The holes, in scan order.
+    pub holes: &'a [Hole],
+    /// The journal stage of the scans.
+    pub stage: &'a str,
+}
+
+/// Scan `job.holes` as a compensation does (journal stage `job.stage`): the TCP at each
+/// scan pose (computed with the calibrated `job.b_t_p`), GET_POSE, the scanner's reading;
+/// returns the nominal p_i = B_T_P·P_i and the measured q_i = B'_T_T·T_p, in hole order.
+/// With the rig's tracker it also reads the reflector at the TCP at each scan pose, before
+/// the scan (journal stage [`super::sequence::tcp_stage`]). A hole the journal already
+/// holds is neither visited nor measured again; when an interrupted run journalled only
+/// one reading of a pose, the arm goes there again for the other (the two then stand on
+/// two arrivals, apart by the arm's repeatability).
 pub(crate) async fn scan_holes(
     cell: &Cell,
     arm: &Arm,
-    b_t_p: &Transform,
-    holes: &[Hole],
-    stage: &str,
-    link: &mut EkiLink,
-    scanner: &mut Instrument,
-    tracker: Option<&mut Instrument>,
+    job: ScanJob<'_>,
+    rig: Rig<'_>,
     journal: &mut Journal,
     progress: &dyn Progress,
 ) -> Result<Scans, WorkflowError> {
+    let ScanJob {
+        b_t_p,
+        holes,
+        stage,
+    } = job;
     // Every scan pose is computed (and its reach checked when moving) from the calibration.
     let plan = scan_plan(
         stage,
@@ -122,13 +133,8 @@ pub(crate) async fn scan_holes(
         b_t_p,
         &arm.roll,
         cell.compensation.scan_standoff_mm,
-        tracker.is_some(),
+        rig.tracker.is_some(),
     )?;
-    let rig = Rig {
-        link,
-        tracker,
-        scanner: Some(scanner),
-    };
     let records = drive(&plan, cell, arm, rig, journal, progress).await?;
     finish_scans(holes, b_t_p, &records)
 }
@@ -151,10 +157,17 @@ pub async fn compensate(
         )));
     }
     let b_t_p = input.product_in_base;
-    let scans = scan_holes(
-        cell, arm, &b_t_p, holes, STAGE_SCAN, link, scanner, None, journal, progress,
-    )
-    .await?;
+    let job = ScanJob {
+        b_t_p: &b_t_p,
+        holes,
+        stage: STAGE_SCAN,
+    };
+    let rig = Rig {
+        link,
+        tracker: None,
+        scanner: Some(scanner),
+    };
+    let scans = scan_holes(cell, arm, job, rig, journal, progress).await?;
     let points = fit_points(&input, &scans)?;
 
     let opts = FitOptions {

@@ -15,7 +15,7 @@
 //! only when they differ and the cell allows it (`controller.set_tool`); a refusal comes
 //! before any motion and leaves no output.
 
-use super::compensate::scan_holes;
+use super::compensate::{ScanJob, scan_holes};
 use super::drive::{Rig, drive};
 use super::journal::Journal;
 use super::sequence::{finish_points, hole_adapter_plan};
@@ -566,19 +566,17 @@ impl CalibrateRun<'_> {
         let method = cell.compensation.method;
         let track = method == CompensationMethod::Tracked;
         let (link, scanner, tracker) = dev.both()?;
-        let scans = scan_holes(
-            cell,
-            arm,
-            &self.b_t_p,
-            reference,
-            STAGE_REHEARSAL,
+        let job = ScanJob {
+            b_t_p: &self.b_t_p,
+            holes: reference,
+            stage: STAGE_REHEARSAL,
+        };
+        let rig = Rig {
             link,
-            scanner,
-            track.then_some(&mut *tracker),
-            self.journal,
-            self.progress,
-        )
-        .await?;
+            tracker: track.then_some(&mut *tracker),
+            scanner: Some(scanner),
+        };
+        let scans = scan_holes(cell, arm, job, rig, self.journal, self.progress).await?;
         station.rehearsal = Some(Rehearsal {
             scans: reference
                 .iter()
@@ -682,20 +680,35 @@ pub enum Frames {
     Correction(Transform),
 }
 
+/// What one validation measures: which frames, under which journal label, at which of
+/// the station's work holes.
+#[derive(Debug, Clone, Copy)]
+pub struct ValidateRun<'a> {
+    /// The frames validated.
+    pub frames: &'a Frames,
+    /// Names the journal (`validate-{label}`, e.g. `validate-uncompensated`).
+    pub label: &'a str,
+    /// Number of validation holes (paper: 50).
+    pub poses: usize,
+    /// Seed of the validation holes' choice.
+    pub seed: u64,
+}
+
 /// Validate (paper eq. 22/23) at the station's validation holes; returns the errors.
-/// `label` names the journal (e.g. `uncompensated`).
-#[allow(clippy::too_many_arguments)]
 pub async fn run_validate(
     cell: &Cell,
     opts: &StageOptions,
     station_path: &Path,
-    frames: &Frames,
-    label: &str,
-    poses: usize,
-    seed: u64,
+    what: &ValidateRun<'_>,
     dev: &mut Devices,
     progress: &dyn Progress,
 ) -> Result<Validation, WorkflowError> {
+    let ValidateRun {
+        frames,
+        label,
+        poses,
+        seed,
+    } = *what;
     let arm = Arm::of_cell(cell)?;
     let station = StationFile::load(station_path)?;
     station.check_cell(station_path, &cell.name)?;
