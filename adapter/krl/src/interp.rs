@@ -380,6 +380,17 @@ enum Store {
     Merge,
 }
 
+impl<'a> Slot<'a> {
+    /// The element `offs` of the place `p`.
+    fn of(p: &'a ir::Place, offs: &'a [usize]) -> Self {
+        Self {
+            root: p.root,
+            offs,
+            name: &p.name,
+        }
+    }
+}
+
 impl Store {
     /// `Merge` for a merging statement, else `Replace`.
     fn merging(merge: bool) -> Self {
@@ -510,11 +521,7 @@ impl<'p> Interpreter<'p> {
             self.write(
                 host,
                 &mut f,
-                Slot {
-                    root: p.root,
-                    offs: &offs,
-                    name: &p.name,
-                },
+                Slot::of(p, &offs),
                 v,
                 Store::merging(matches!(st.s, S::Merge(..))),
             )
@@ -670,11 +677,7 @@ impl<'p> Interpreter<'p> {
                 self.write(
                     host,
                     f,
-                    Slot {
-                        root: p.root,
-                        offs: &offs,
-                        name: &p.name,
-                    },
+                    Slot::of(p, &offs),
                     v,
                     Store::merging(matches!(st.s, S::Merge(..))),
                 )?;
@@ -793,11 +796,7 @@ impl<'p> Interpreter<'p> {
             self.write(
                 host,
                 f,
-                Slot {
-                    root: p.root,
-                    offs: &offs,
-                    name: &p.name,
-                },
+                Slot::of(p, &offs),
                 Value::Int(i as i32),
                 Store::Replace,
             )?;
@@ -812,17 +811,7 @@ impl<'p> Interpreter<'p> {
         // The counter holds the first value that failed the test, as on the controller.
         if let Ok(v) = i32::try_from(i) {
             let offs = self.offsets(host, f, &p.steps)?;
-            self.write(
-                host,
-                f,
-                Slot {
-                    root: p.root,
-                    offs: &offs,
-                    name: &p.name,
-                },
-                Value::Int(v),
-                Store::Replace,
-            )?;
+            self.write(host, f, Slot::of(p, &offs), Value::Int(v), Store::Replace)?;
         }
         Ok(Flow::Next)
     }
@@ -1041,32 +1030,12 @@ impl<'p> Interpreter<'p> {
             let v = self.eval_expr(host, f, e)?;
             let offs = self.offsets(host, f, &p.steps)?;
             let old = self.read_raw(host, f, p.root, &offs, &p.name)?;
-            self.write(
-                host,
-                f,
-                Slot {
-                    root: p.root,
-                    offs: &offs,
-                    name: &p.name,
-                },
-                v,
-                Store::merging(*merge),
-            )?;
+            self.write(host, f, Slot::of(p, &offs), v, Store::merging(*merge))?;
             saved.push((p, offs, old));
         }
         let res = self.motion_resolved(host, f, m, loc);
         for (p, offs, old) in saved.into_iter().rev() {
-            self.write(
-                host,
-                f,
-                Slot {
-                    root: p.root,
-                    offs: &offs,
-                    name: &p.name,
-                },
-                old,
-                Store::Replace,
-            )?;
+            self.write(host, f, Slot::of(p, &offs), old, Store::Replace)?;
         }
         res
     }
