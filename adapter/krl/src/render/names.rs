@@ -12,126 +12,48 @@ use std::sync::LazyLock;
 /// Longest KRL identifier.
 pub const MAX_IDENT: usize = 24;
 
-/// Reserved words of KRL and predefined names a generated identifier must not take
-/// (upper case). Types and global routines are included because a declaration named like
-/// them is refused by the controller or shadows them.
-pub const RESERVED: &[&str] = &[
-    "AND",
-    "ANIN",
-    "ANOUT",
+/// Predefined names a generated identifier must not take besides the loader's keywords
+/// ([`crate::parser::KEYWORDS`]), upper case: types and global routines, because a
+/// declaration named like them is refused by the controller or shadows them.
+pub const PREDEFINED: &[&str] = &[
     "AXIS",
-    "B_AND",
-    "B_EXOR",
-    "B_NOT",
-    "B_OR",
     "BAS",
     "BOOL",
-    "BRAKE",
     "BRAKE_F",
-    "C_DIS",
-    "C_ORI",
-    "C_PTP",
-    "C_SPL",
-    "C_VEL",
-    "CASE",
     "CAST_FROM",
     "CAST_TO",
     "CHAR",
-    "CIRC",
-    "CIRC_REL",
-    "CONST",
     "CONST_VEL",
-    "CONTINUE",
-    "DECL",
-    "DEF",
-    "DEFAULT",
-    "DEFDAT",
-    "DEFFCT",
-    "DELAY",
     "DIGIN",
     "DISTANCE",
-    "DO",
     "E6AXIS",
     "E6POS",
-    "ELSE",
-    "END",
-    "ENDDAT",
-    "ENDFCT",
-    "ENDFOR",
-    "ENDIF",
-    "ENDLOOP",
-    "ENDSPLINE",
-    "ENDSWITCH",
-    "ENDWHILE",
-    "ENUM",
-    "EXIT",
-    "EXOR",
-    "EXT",
-    "EXTFCT",
-    "FALSE",
     "FDAT",
-    "FOR",
     "FRAME",
-    "GLOBAL",
-    "GOTO",
-    "HALT",
-    "IF",
-    "IMPORT",
     "INT",
-    "INTERRUPT",
     "IR_STOPM",
     "IS",
     "LDAT",
-    "LIN",
-    "LIN_REL",
     "LOAD",
-    "LOOP",
     "MAXIMUM",
     "MINIMUM",
-    "NOT",
     "OFF",
     "ON",
     "ONSTART",
-    "OR",
     "PATH",
     "PDAT",
     "POS",
-    "PRIO",
-    "PTP",
-    "PTP_REL",
-    "PTP_SPLINE",
-    "PUBLIC",
     "REAL",
-    "REPEAT",
-    "RESUME",
-    "RETURN",
-    "SCIRC",
     "SEC",
-    "SIGNAL",
-    "SLIN",
-    "SPL",
-    "SPLINE",
-    "SPTP",
-    "STEP",
-    "STRUC",
-    "SWITCH",
-    "THEN",
     "TIME_BLOCK",
-    "TO",
     "TOOL_DATA",
     "BASE_DATA",
     "LOAD_DATA",
-    "TRIGGER",
-    "TRUE",
-    "UNTIL",
-    "WAIT",
-    "WHEN",
-    "WHILE",
 ];
 
-/// [`RESERVED`] as a set (identifiers are checked by the hundred thousand).
-static RESERVED_SET: LazyLock<HashSet<&'static str>> =
-    LazyLock::new(|| RESERVED.iter().copied().collect());
+/// [`PREDEFINED`] as a set (identifiers are checked by the hundred thousand).
+static PREDEFINED_SET: LazyLock<HashSet<&'static str>> =
+    LazyLock::new(|| PREDEFINED.iter().copied().collect());
 
 /// Why a string is not a KRL identifier, or `None` when it is one.
 pub fn ident_problem(s: &str) -> Option<String> {
@@ -161,7 +83,7 @@ pub fn ident_problem(s: &str) -> Option<String> {
         *d = b.to_ascii_uppercase();
     }
     let up = std::str::from_utf8(&buf[..s.len()]).unwrap_or("");
-    if RESERVED_SET.contains(up) {
+    if crate::parser::is_keyword(up) || PREDEFINED_SET.contains(up) {
         return Some("is a KRL keyword or predefined name".into());
     }
     None
@@ -264,8 +186,9 @@ mod tests {
     #[test]
     fn point_prefixes_never_make_a_keyword() {
         assert!(
-            RESERVED
+            PREDEFINED
                 .iter()
+                .chain(crate::parser::KEYWORDS)
                 .all(|r| !r.starts_with("XA_") && !r.starts_with("XP_"))
         );
     }
@@ -282,6 +205,11 @@ mod tests {
         assert!(ident_problem("Frame").is_some());
         assert_eq!(ident_problem(&"A".repeat(24)), None);
         assert!(ident_problem(&"A".repeat(25)).is_some());
+        // Every word the loader reserves, and every predefined name, in any case.
+        for w in crate::parser::KEYWORDS.iter().chain(PREDEFINED) {
+            assert!(ident_problem(w).is_some(), "{w}");
+            assert!(ident_problem(&w.to_lowercase()).is_some(), "{w}");
+        }
     }
 
     #[test]
