@@ -2239,6 +2239,25 @@ impl<'a> Checker<'a> {
         }
     }
 
+    /// The place of the array `b` that `e` indexes, with its element type and dimensions.
+    fn array_base(
+        &self,
+        ctx: &mut Ctx,
+        e: &ast::Expr,
+        b: &ast::Expr,
+        write: bool,
+    ) -> Result<(Place, Box<Type>, Vec<usize>)> {
+        let (p, ty) = self.place_inner(ctx, b, write)?;
+        let Type::Array(elem, dims) = ty else {
+            return Err(cerr(
+                &ctx.file,
+                e.line,
+                format!("`{}` is not an array", p.name),
+            ));
+        };
+        Ok((p, elem, dims))
+    }
+
     /// `NAME[i, ...]`: an element (all indices given) or `NAME[]`, the whole array.
     fn index_place(
         &self,
@@ -2249,10 +2268,7 @@ impl<'a> Checker<'a> {
         write: bool,
     ) -> Result<(Place, Type)> {
         let file = ctx.file.clone();
-        let (mut p, ty) = self.place_inner(ctx, b, write)?;
-        let Type::Array(elem, dims) = ty else {
-            return Err(cerr(&file, e.line, format!("`{}` is not an array", p.name)));
-        };
+        let (mut p, elem, dims) = self.array_base(ctx, e, b, write)?;
         if idx.is_empty() {
             // `NAME[]`: the whole array (a string, or an array argument such
             // as SET_KRLMSG's parameters; `assign` refuses assigning one).
@@ -2360,10 +2376,7 @@ impl<'a> Checker<'a> {
         write: bool,
     ) -> Result<(Place, Type)> {
         let file = ctx.file.clone();
-        let (mut p, ty) = self.place_inner(ctx, b, write)?;
-        let Type::Array(elem, dims) = ty else {
-            return Err(cerr(&file, e.line, format!("`{}` is not an array", p.name)));
-        };
+        let (mut p, elem, dims) = self.array_base(ctx, e, b, write)?;
         let given = &idx[..idx.len() - 1];
         if matches!(p.root, Root::Dyn(_)) || dims.len() < 2 || given.len() != dims.len() - 1 {
             return Err(cerr(
