@@ -1386,39 +1386,43 @@ impl<'p> Interpreter<'p> {
         Ok(())
     }
 
-    /// `BAS(#PTP_DAT)`/`BAS(#PTP_PARAMS, v)`: PTP velocity, acceleration and approximation
-    /// from `PDAT_ACT` (`v` % of the velocity for `#PTP_PARAMS`).
+    /// VEL (`None` when the structure has none or it was never assigned), ACC and
+    /// APO_DIST of the motion data `act` (a `PDAT` or `LDAT` global, `ty` its type),
+    /// read by name: a controller's `$config.dat` defines PDAT/LDAT for its KSS version
+    /// (KSS 8.x PDAT and LDAT have no VEL: the velocity is BAS's argument).
+    fn motion_dat(&self, ty: &str, act: usize, name: &str) -> R<(Option<f64>, f64, f64)> {
+        let field = |f: &str| self.prog.types.struct_field(ty, f);
+        let read = |i: Option<usize>, f: &str| {
+            bas_read(
+                &self.globals,
+                act,
+                i.unwrap_or(usize::MAX),
+                &format!("{name}.{f}"),
+            )
+        };
+        let vel = match field("VEL") {
+            Some(i) if self.globals[act].field(i) != Some(&Value::Unset) => {
+                Some(read(Some(i), "VEL")?)
+            }
+            _ => None,
+        };
+        let acc = read(field("ACC"), "ACC")?;
+        let apo = read(field("APO_DIST"), "APO_DIST")?;
+        Ok((vel, acc, apo))
+    }
+
+    /// `BAS(#PTP_DAT)`/`BAS(#PTP_PARAMS, v)`: PTP velocity (100 % without one),
+    /// acceleration and approximation from `PDAT_ACT` (`v` % of the velocity for
+    /// `#PTP_PARAMS`).
     fn bas_ptp_dat(&mut self, cmd: Bas, val: f64) -> R<()> {
         let s = self.prog.sys;
-        // Components by name: a controller's `$config.dat` defines PDAT/LDAT for
-        // its KSS version (KSS 8.x PDAT and LDAT have no VEL: the velocity is
-        // BAS's argument).
-        let pdat = |f: &str| self.prog.types.struct_field("PDAT", f);
-        let (vel_i, acc_i, apo_i) = (pdat("VEL"), pdat("ACC"), pdat("APO_DIST"));
-        let vel = match vel_i {
-            Some(i) if self.globals[s.pdat_act].field(i) != Some(&Value::Unset) => {
-                bas_read(&self.globals, s.pdat_act, i, "PDAT_ACT.VEL")?
-            }
-            _ => 100.0,
-        };
-        let acc = bas_read(
-            &self.globals,
-            s.pdat_act,
-            acc_i.unwrap_or(usize::MAX),
-            "PDAT_ACT.ACC",
-        )?;
-        let apo = bas_read(
-            &self.globals,
-            s.pdat_act,
-            apo_i.unwrap_or(usize::MAX),
-            "PDAT_ACT.APO_DIST",
-        )?;
+        let (vel, acc, apo) = self.motion_dat("PDAT", s.pdat_act, "PDAT_ACT")?;
         let scale = if cmd == Bas::PtpParams {
             val / 100.0
         } else {
             1.0
         };
-        bas_set_axis(&mut self.globals, s.vel_axis, vel * scale)?;
+        bas_set_axis(&mut self.globals, s.vel_axis, vel.unwrap_or(100.0) * scale)?;
         bas_set_axis(&mut self.globals, s.acc_axis, acc)?;
         bas_set_field(&mut self.globals, s.apo, 1, Value::Real(apo));
         Ok(())
@@ -1428,26 +1432,7 @@ impl<'p> Interpreter<'p> {
     /// from `LDAT_ACT` (velocity `v` for `#CP_PARAMS`).
     fn bas_cp_dat(&mut self, cmd: Bas, val: f64) -> R<()> {
         let s = self.prog.sys;
-        let ldat = |f: &str| self.prog.types.struct_field("LDAT", f);
-        let (vel_i, acc_i, apo_i) = (ldat("VEL"), ldat("ACC"), ldat("APO_DIST"));
-        let vel = match vel_i {
-            Some(i) if self.globals[s.ldat_act].field(i) != Some(&Value::Unset) => {
-                Some(bas_read(&self.globals, s.ldat_act, i, "LDAT_ACT.VEL")?)
-            }
-            _ => None,
-        };
-        let apo = bas_read(
-            &self.globals,
-            s.ldat_act,
-            apo_i.unwrap_or(usize::MAX),
-            "LDAT_ACT.APO_DIST",
-        )?;
-        let acc = bas_read(
-            &self.globals,
-            s.ldat_act,
-            acc_i.unwrap_or(usize::MAX),
-            "LDAT_ACT.ACC",
-        )?;
+        let (vel, acc, apo) = self.motion_dat("LDAT", s.ldat_act, "LDAT_ACT")?;
         let v = if cmd == Bas::CpParams { Some(val) } else { vel };
         if let Some(v) = v {
             bas_set_field(&mut self.globals, s.vel, 0, Value::Real(v));
