@@ -9,15 +9,13 @@
 //! the CPU time is the one-core cost. Each batch is several calls, so that the scheduler
 //! tick that updates schedstat is small against a batch.
 
-use nalgebra::{Point3, UnitQuaternion, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use reentry_kinematics::frames::Transform;
 use reentry_metrology::geometry::fit::{FitOptions, rigid_fit};
 use std::hint::black_box;
 use std::time::Instant;
 
-const N: usize = 1_000_000;
+#[path = "../benches/support/fit_workload.rs"]
+mod fit_workload;
+use fit_workload::Workload;
 
 /// Run time of all threads of this process, ns.
 fn cpu_ns() -> u64 {
@@ -62,54 +60,17 @@ fn main() {
         .unwrap_or(15)
         .max(1);
     let what = args.next().unwrap_or_else(|| "all".into());
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let truth = Transform::from_parts(
-        Vector3::new(8000.0, -4000.0, 1200.0).into(),
-        UnitQuaternion::from_scaled_axis(Vector3::new(0.3, -0.2, 1.1)),
-    );
-    let from: Vec<Vector3<f64>> = (0..N)
-        .map(|_| {
-            Vector3::new(
-                rng.random_range(0.0..3000.0),
-                rng.random_range(-1500.0..1500.0),
-                rng.random_range(0.0..800.0),
-            )
-        })
-        .collect();
-    let to: Vec<Vector3<f64>> = from
-        .iter()
-        .map(|p| {
-            let e = Vector3::new(rng.random(), rng.random(), rng.random()) * 0.02;
-            (truth * Point3::from(*p)).coords + e
-        })
-        .collect();
-    let weights: Vec<f64> = (0..N).map(|_| rng.random_range(0.5..2.0)).collect();
+    let w = Workload::new();
+    let (from, to, weights) = (&w.from, &w.to, &w.weights);
     let opts = FitOptions::default();
     if what == "all" || what == "fit" {
         measure("fit", batches, 8, || {
-            let fit = rigid_fit(black_box(&from), black_box(&to), Some(&weights), &opts);
+            let fit = rigid_fit(black_box(from), black_box(to), Some(weights), &opts);
             fit.map_or(f64::NAN, |f| f.rms_mm)
         });
     }
     if what == "all" || what == "read" {
-        measure("baseline_read", batches, 40, || {
-            black_box(&from)
-                .iter()
-                .zip(black_box(&to))
-                .map(|(p, q)| p.x + p.y + p.z + q.x + q.y + q.z)
-                .sum()
-        });
-        measure("read_bound", batches, 20, || {
-            let pass = || -> f64 {
-                black_box(&from)
-                    .iter()
-                    .zip(black_box(&to))
-                    .zip(black_box(&weights))
-                    .map(|((p, q), w)| p.x + p.y + p.z + q.x + q.y + q.z + w)
-                    .sum()
-            };
-            let s = pass();
-            s + pass()
-        });
+        measure("baseline_read", batches, 40, || w.baseline_read());
+        measure("read_bound", batches, 20, || w.read_bound());
     }
 }
