@@ -911,6 +911,22 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    /// The reference for the Status fast path: the nearest of `ik`'s full list with
+    /// that Status.
+    fn nearest_in_status_of_ik(
+        m: &RobotModel,
+        pose: &Transform,
+        status: u8,
+        current: &[f64; 6],
+    ) -> Option<IkSolution> {
+        m.ik(pose)
+            .into_iter()
+            .filter(|s| s.status == status)
+            .map(|s| (joint_move_cost(&s.joints, current), s))
+            .min_by(|(a, _), (b, _)| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal))
+            .map(|(_, s)| s)
+    }
+
     fn max_diff(a: &Transform, b: &Transform) -> f64 {
         (a.to_homogeneous() - b.to_homogeneous()).abs().max()
     }
@@ -1019,13 +1035,7 @@ mod tests {
             let current: [f64; 6] = std::array::from_fn(|i| q[i] + rng.random_range(-30.0..30.0));
             let pose = m.fk(&q);
             for status in 0..8u8 {
-                let slow = m
-                    .ik(&pose)
-                    .into_iter()
-                    .filter(|s| s.status == status)
-                    .map(|s| (joint_move_cost(&s.joints, &current), s))
-                    .min_by(|(a, _), (b, _)| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal))
-                    .map(|(_, s)| s);
+                let slow = nearest_in_status_of_ik(&m, &pose, status, &current);
                 let fast = m.ik_nearest_in_status(&pose, status, &current);
                 assert_eq!(fast, slow, "{q:?} status {status}");
                 found += usize::from(fast.is_some());
@@ -1101,13 +1111,7 @@ mod tests {
             let pose = m.fk(q);
             let current: [f64; 6] = std::array::from_fn(|i| q[i] + rng.random_range(-30.0..30.0));
             for status in 0..9u8 {
-                let slow = m
-                    .ik(&pose)
-                    .into_iter()
-                    .filter(|s| s.status == status)
-                    .map(|s| (joint_move_cost(&s.joints, &current), s))
-                    .min_by(|(a, _), (b, _)| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal))
-                    .map(|(_, s)| s);
+                let slow = nearest_in_status_of_ik(&m, &pose, status, &current);
                 let fast = m.ik_nearest_in_status(&pose, status, &current);
                 assert_eq!(fast, slow, "{q:?} status {status}");
                 found += usize::from(fast.is_some());
