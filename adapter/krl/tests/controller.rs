@@ -200,7 +200,7 @@ fn generated_rsi_program_drills_under_rsi() {
 /// file; on one holding the other generation's file it halts before any motion.
 fn drills_under_rsi(g: RsiGeneration) {
     // The golden cell of reentry-station's KRL tests (2 holes per module), its first 3 holes.
-    let (mut cell, holes, pb) = golden::cell();
+    let (mut cell, holes, pb) = golden::cell().unwrap();
     cell.controller.rsi = g;
     let holes = &holes[..3];
     let mut files = render_drilling(&cell, holes, &pb, Mode::Points).unwrap();

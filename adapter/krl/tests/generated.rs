@@ -13,7 +13,7 @@ use krl::{Interpreter, Program, Source};
 use nalgebra::Vector3;
 
 fn run_mode(mode: Mode) {
-    let (cell, holes, pb) = golden::cell();
+    let (cell, holes, pb) = golden::cell().unwrap();
     let files = render_drilling(&cell, &holes, &pb, mode).unwrap();
     let sources: Vec<Source> = files
         .iter()

@@ -12,10 +12,13 @@ use krl::render::{KrlFile, Mode, render_drilling, write_files};
 use nalgebra::{Unit, Vector3};
 use proptest::prelude::*;
 use reentry_kinematics::frames::{Kuka, Transform, rotation_from_abc};
-use reentry_metrology::points::{Hole, parse_holes};
+use reentry_metrology::points::Hole;
 use reentry_station::cell::Cell;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+
+#[path = "support/golden.rs"]
+mod golden;
 
 type R<T = ()> = anyhow::Result<T>;
 
@@ -30,27 +33,6 @@ fn hole(name: &str, p: [f64; 3], axis: [f64; 3], line: usize) -> Hole {
     }
 }
 
-/// The small cell of the golden files: 5 holes on a curved panel, 2 per module.
-fn small() -> R<(Cell, Vec<Hole>, Transform)> {
-    let mut cell = Cell::default();
-    cell.name = "golden".into();
-    cell.krl.holes_per_module = 2;
-    cell.krl.approach_mm = 40.0;
-    cell.krl.roll_reference = [0.0, 0.0, 1.0];
-    cell.controller.base = 3;
-    cell.controller.tool = 2;
-    cell.tool = Kuka::new(12.5, -3.0, 410.0, 0.0, -90.0, 0.0);
-    let csv = "name,x,y,z,i,j,k\n\
-               H-001,100,0,0,-1,0,0\n\
-               H-002,100,150,20,-0.9848077530,0,0.1736481777\n\
-               H-003,90,300,50,-0.8660254038,0.5,0\n\
-               ref 4,120,-150,-30,-1,0,0\n\
-               H_005,100,0,400,-0.7071067812,0,-0.7071067812\n";
-    let holes = parse_holes(csv, "golden_holes.csv")?;
-    let pb = Kuka::new(2150.0, -310.0, 640.0, 178.0, 0.4, -0.25).to_transform();
-    Ok((cell, holes, pb))
-}
-
 fn golden_dir(mode: Mode) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/golden/krl")
@@ -59,7 +41,7 @@ fn golden_dir(mode: Mode) -> PathBuf {
 
 #[test]
 fn golden_files() -> R {
-    let (cell, holes, pb) = small()?;
+    let (cell, holes, pb) = golden::cell()?;
     let update = std::env::var_os("UPDATE_GOLDEN").is_some();
     for mode in [Mode::Base, Mode::Points] {
         let files = render_drilling(&cell, &holes, &pb, mode)?;
@@ -95,7 +77,7 @@ fn golden_files() -> R {
 
 #[test]
 fn golden_set_has_the_expected_shape() -> R {
-    let (cell, holes, pb) = small()?;
+    let (cell, holes, pb) = golden::cell()?;
     let base = render_drilling(&cell, &holes, &pb, Mode::Base)?;
     let names: Vec<&str> = base.iter().map(|f| f.name.as_str()).collect();
     assert_eq!(
@@ -241,7 +223,7 @@ fn check_geometry(cell: &Cell, holes: &[Hole], pb: &Transform) -> R {
 
 #[test]
 fn geometry_of_the_small_cell() -> R {
-    let (cell, holes, pb) = small()?;
+    let (cell, holes, pb) = golden::cell()?;
     check_geometry(&cell, &holes, &pb)
 }
 
@@ -369,7 +351,7 @@ fn broken(files: &[KrlFile], name: &str, from: &str, to: &str, want: &str) {
 
 #[test]
 fn lint_and_loader_refuse_broken_files() -> R {
-    let (cell, holes, pb) = small()?;
+    let (cell, holes, pb) = golden::cell()?;
     let files = render_drilling(&cell, &holes, &pb, Mode::Base)?;
     check_files(&files)?;
     load::load(&files, &[]).map_err(anyhow::Error::msg)?;
@@ -501,7 +483,7 @@ fn hundred_thousand_holes_render_and_check() -> R {
 
 #[test]
 fn writes_into_a_directory() -> R {
-    let (cell, holes, pb) = small()?;
+    let (cell, holes, pb) = golden::cell()?;
     let files = render_drilling(&cell, &holes, &pb, Mode::Points)?;
     let dir = tempfile::tempdir()?;
     let out = dir.path().join("krl");

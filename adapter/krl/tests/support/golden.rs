@@ -1,25 +1,14 @@
-//! The golden cell of reentry-station's KRL tests (adapter/krl/tests/render.rs): 5 holes, 2 per
-//! module, shared by the KRL tests that run its generated programs.
+//! The golden cell of the KRL tests: 5 holes, 2 per module. `render.rs` writes the golden
+//! files from it; the tests that run its generated programs load the same cell.
 #![allow(clippy::field_reassign_with_default)]
 
-use nalgebra::{Unit, Vector3};
 use reentry_kinematics::frames::{Kuka, Transform};
-use reentry_metrology::points::Hole;
+use reentry_metrology::points::{Hole, parse_holes};
 use reentry_station::cell::Cell;
 
-fn hole(name: &str, p: [f64; 3], axis: [f64; 3], line: usize) -> Hole {
-    Hole {
-        name: name.into(),
-        p: Vector3::from(p),
-        axis: Unit::new_normalize(Vector3::from(axis)),
-        diameter: None,
-        depth: None,
-        line,
-    }
-}
-
-/// The golden cell, its 5 holes and B_T_P.
-pub fn cell() -> (Cell, Vec<Hole>, Transform) {
+/// The golden cell, its 5 holes (read from a holes CSV, as `reentry krl` reads them) and
+/// B_T_P.
+pub fn cell() -> anyhow::Result<(Cell, Vec<Hole>, Transform)> {
     let mut cell = Cell::default();
     cell.name = "golden".into();
     cell.krl.holes_per_module = 2;
@@ -28,19 +17,13 @@ pub fn cell() -> (Cell, Vec<Hole>, Transform) {
     cell.controller.base = 3;
     cell.controller.tool = 2;
     cell.tool = Kuka::new(12.5, -3.0, 410.0, 0.0, -90.0, 0.0);
-    let s = 0.173_648_177_7;
-    let holes = vec![
-        hole("H-001", [100.0, 0.0, 0.0], [-1.0, 0.0, 0.0], 2),
-        hole("H-002", [100.0, 150.0, 20.0], [-0.984_807_753, 0.0, s], 3),
-        hole(
-            "H-003",
-            [90.0, 300.0, 50.0],
-            [-0.866_025_403_8, 0.5, 0.0],
-            4,
-        ),
-        hole("ref 4", [120.0, -150.0, -30.0], [-1.0, 0.0, 0.0], 5),
-        hole("H_005", [100.0, 0.0, 400.0], [-1.0, 0.0, -1.0], 6),
-    ];
+    let csv = "name,x,y,z,i,j,k\n\
+               H-001,100,0,0,-1,0,0\n\
+               H-002,100,150,20,-0.9848077530,0,0.1736481777\n\
+               H-003,90,300,50,-0.8660254038,0.5,0\n\
+               ref 4,120,-150,-30,-1,0,0\n\
+               H_005,100,0,400,-0.7071067812,0,-0.7071067812\n";
+    let holes = parse_holes(csv, "golden_holes.csv")?;
     let pb = Kuka::new(2150.0, -310.0, 640.0, 178.0, 0.4, -0.25).to_transform();
-    (cell, holes, pb)
+    Ok((cell, holes, pb))
 }
