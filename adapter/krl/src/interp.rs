@@ -278,17 +278,23 @@ fn math_builtin(b: Builtin, vals: &[Value]) -> R<Value> {
     })
 }
 
+/// The text of a string argument (a CHAR array), or a runtime error.
+fn text(v: &Value) -> R<String> {
+    v.text()
+        .ok_or_else(|| Fault::Msg(ErrorKind::Runtime, "not a string".into()))
+}
+
+/// The capacity of a string argument (its CHAR array's length; 0 for anything else).
+fn cap(v: &Value) -> usize {
+    match v {
+        Value::Array(a) => a.len(),
+        _ => 0,
+    }
+}
+
 /// The string built-ins other than StrFind on their argument values (OUT ones are
 /// written back by the caller).
 fn string_builtin(b: Builtin, vals: &mut [Value]) -> R<Value> {
-    let text = |v: &Value| {
-        v.text()
-            .ok_or_else(|| Fault::Msg(ErrorKind::Runtime, "not a string".into()))
-    };
-    let cap = |v: &Value| match v {
-        Value::Array(a) => a.len(),
-        _ => 0,
-    };
     Ok(match b {
         Builtin::StrLen => Value::Int(text(&vals[0])?.len() as i32),
         Builtin::StrClear => {
@@ -1972,14 +1978,6 @@ impl<'p> Interpreter<'p> {
     /// StrFind, SET_CD_PARAMS and the formatted I/O built-ins on their argument values
     /// (OUT ones are written back by the caller).
     fn text_builtin(&mut self, b: Builtin, vals: &mut Vec<Value>) -> R<Value> {
-        let text = |v: &Value| {
-            v.text()
-                .ok_or_else(|| Fault::Msg(ErrorKind::Runtime, "not a string".into()))
-        };
-        let cap = |v: &Value| match v {
-            Value::Array(a) => a.len(),
-            _ => 0,
-        };
         Ok(match b {
             Builtin::StrFind => {
                 let start = int(&vals[0])?;
