@@ -529,13 +529,10 @@ impl RobotModel {
         let mut arms = [([0.0; 3], [0.0; 3], false); 4];
         let mut n_arms = 0;
         for &(q1, radial) in shoulders {
-            let u = radial - g.a2_offset;
-            let v = w.z - g.a2_height;
-            let c = (u * u + v * v - g.upper_arm * g.upper_arm - l * l) / (2.0 * g.upper_arm * l);
-            if !(-1.0 - 1e-12..=1.0 + 1e-12).contains(&c) {
+            let (u, v) = (radial - g.a2_offset, w.z - g.a2_height);
+            let Some(gamma) = elbow_angle(g, l, u, v) else {
                 continue;
-            }
-            let gamma = c.clamp(-1.0, 1.0).acos();
+            };
             let q1_deg = wrap_deg(q1.to_degrees());
             for q3 in [beta - gamma, beta + gamma] {
                 let q3_deg = wrap_deg(q3.to_degrees());
@@ -698,13 +695,10 @@ impl RobotModel {
         let (l, beta) = forearm_polar(g);
         let mut out: Vec<[f64; 6]> = Vec::with_capacity(8);
         for (q1, radial) in [(q1_front, rho), (q1_front + PI, -rho)] {
-            let u = radial - g.a2_offset;
-            let v = w.z - g.a2_height;
-            let c = (u * u + v * v - g.upper_arm * g.upper_arm - l * l) / (2.0 * g.upper_arm * l);
-            if !(-1.0 - 1e-12..=1.0 + 1e-12).contains(&c) {
+            let (u, v) = (radial - g.a2_offset, w.z - g.a2_height);
+            let Some(gamma) = elbow_angle(g, l, u, v) else {
                 continue;
-            }
-            let gamma = c.clamp(-1.0, 1.0).acos();
+            };
             for q3 in [beta - gamma, beta + gamma] {
                 let ang = beta - q3;
                 let q2 = (l * ang.sin()).atan2(g.upper_arm + l * ang.cos()) - v.atan2(u);
@@ -748,6 +742,17 @@ fn wrist_status_bit(a5_deg: f64) -> u8 {
     } else {
         0
     }
+}
+
+/// The elbow's interior angle γ (rad) that puts the wrist centre at (`u`, `v`) from A2 in
+/// the arm plane (law of cosines; `l` the forearm length of [`forearm_polar`]), or `None`
+/// beyond reach (a rounding error past full stretch is taken as full stretch).
+fn elbow_angle(g: &Geometry, l: f64, u: f64, v: f64) -> Option<f64> {
+    let c = (u * u + v * v - g.upper_arm * g.upper_arm - l * l) / (2.0 * g.upper_arm * l);
+    if !(-1.0 - 1e-12..=1.0 + 1e-12).contains(&c) {
+        return None;
+    }
+    Some(c.clamp(-1.0, 1.0).acos())
 }
 
 /// Length and planar angle (rad) of the A3 → wrist centre vector in the arm plane at A3 = 0.
