@@ -217,32 +217,22 @@ impl RobotModel {
 
     /// Forward kinematics: base_T_flange at the joint angles (degrees).
     pub fn fk(&self, joints_deg: &[f64; 6]) -> Transform {
-        chain(&self.geometry.links(), &joints_deg.map(f64::to_radians))
+        chain(
+            &Links::nominal(&self.geometry),
+            &joints_deg.map(f64::to_radians),
+        )
+        .transform()
     }
 
     /// [`fk`](Self::fk) at `joints_deg` and, for each joint i, at `joints_deg` with joint i
-    /// turned by `h_deg` more (a finite-difference stencil): bit for bit the seven `fk`
-    /// calls, the same products in the same order, with the chain's prefix up to joint i
-    /// and the unchanged joints' rotations computed once.
+    /// turned by `h_deg` more (a finite-difference stencil): the seven `fk` calls.
     pub fn fk_joint_steps(&self, joints_deg: &[f64; 6], h_deg: f64) -> (Transform, [Transform; 6]) {
-        let links = self.geometry.links();
-        let rot = |i: usize, q: f64| {
-            let a = JOINT_AXES[i];
-            Isometry3::rotation(Vector3::new(a[0], a[1], a[2]) * q)
-        };
-        let rots: [Transform; 6] = std::array::from_fn(|i| rot(i, joints_deg[i].to_radians()));
-        let mut prefix = [links[0]; 7];
-        for i in 0..6 {
-            prefix[i + 1] = prefix[i] * rots[i] * links[i + 1];
-        }
         let steps = std::array::from_fn(|i| {
-            let mut t = prefix[i] * rot(i, (joints_deg[i] + h_deg).to_radians()) * links[i + 1];
-            for j in i + 1..6 {
-                t = t * rots[j] * links[j + 1];
-            }
-            t
+            let mut q = *joints_deg;
+            q[i] += h_deg;
+            self.fk(&q)
         });
-        (prefix[6], steps)
+        (self.fk(joints_deg), steps)
     }
 
     /// base_T_tcp = base_T_flange · flange_T_tool.
@@ -251,7 +241,7 @@ impl RobotModel {
     }
 
     /// A point fixed in the flange frame (`point`, mm) at the joints (degrees), in the
-    /// base — `fk(joints_deg) * point` bit for bit — and its derivative by each joint
+    /// base — `fk(joints_deg) * point` to rounding (the same chain, without `fk`'s conversion of its rotation to a quaternion) — and its derivative by each joint
     /// angle, mm per rad: column i is aᵢ × (p − oᵢ), with aᵢ the unit axis of joint i and
     /// oᵢ the origin of its frame, both in the base, from the same pass down the chain
     /// (the positional part of the geometric Jacobian).
@@ -260,17 +250,20 @@ impl RobotModel {
         joints_deg: &[f64; 6],
         point: &Point3<f64>,
     ) -> (Vector3<f64>, [Vector3<f64>; 6]) {
-        let links = self.geometry.links();
-        let mut t = links[0];
+        let links = Links::nominal(&self.geometry);
+        let mut f = Frame {
+            r: links.rot[0],
+            t: links.trans[0],
+        };
         let mut axes = [(Vector3::zeros(), Vector3::zeros()); 6];
         for (i, q) in joints_deg.iter().enumerate() {
-            let a = JOINT_AXES[i];
-            let a = Vector3::new(a[0], a[1], a[2]);
-            // Joint i turns about a in the frame t (before its rotation), through t's origin.
-            axes[i] = (t.rotation * a, t.translation.vector);
-            t = t * Isometry3::rotation(a * q.to_radians()) * links[i + 1];
+            // Joint i turns about its axis in the frame f (before its rotation), through
+            // f's origin.
+            let (k, sign) = AXIS[i];
+            axes[i] = (f.r.column(k) * sign, f.t);
+            f.step(&links, i, q.to_radians());
         }
-        let p = (t * point).coords;
+        let p = f.r * point.coords + f.t;
         (p, axes.map(|(a, o)| a.cross(&(p - o))))
     }
 
@@ -286,13 +279,7 @@ impl RobotModel {
         let g = &self.geometry;
         let s = arm_status_bits(g, forearm_polar(g), joints_deg[1], joints_deg[2])
             | wrist_status_bit(joints_deg[4]);
-        let mut t = 0u8;
-        for (i, q) in joints_deg.iter().enumerate() {
-            if *q < 0.0 {
-                t |= 1 << i;
-            }
-        }
-        (s, t)
+        (s, turn_bits(joints_deg))
     }
 
     /// Every joint within its limits, else the first axis that is not.
@@ -425,6 +412,21 @@ impl RobotModel {
             if uniform && !known && self.status_turn(&first).0 != status {
                 continue;
             }
+            if uniform && current.iter().all(|c| c.is_finite()) {
+                // Every variant has the Status, and the cost (largest change, then sum of
+                // squared changes) is least, in both parts, for the variant nearest to
+                // `current` joint by joint: the odometer's choice, the first of equals.
+                let joints: [f64; 6] =
+                    std::array::from_fn(|i| nearest_candidate(&cands[i][..counts[i]], current[i]));
+                let cost = joint_move_cost(&joints, current);
+                if best
+                    .as_ref()
+                    .is_none_or(|(b, _)| b.partial_cmp(&cost) == Some(std::cmp::Ordering::Greater))
+                {
+                    best = Some((cost, joints));
+                }
+                continue;
+            }
             // An odometer over the candidates, the last joint turning fastest.
             let mut idx = [0usize; 6];
             'variants: loop {
@@ -453,7 +455,16 @@ impl RobotModel {
                 }
             }
         }
-        best.map(|(_, q)| self.solution(q))
+        // Every candidate kept above has Status `status` (known, or checked), so only its
+        // Turn is computed: what `solution` would return.
+        best.map(|(_, joints)| {
+            debug_assert_eq!(self.status_turn(&joints).0, status);
+            IkSolution {
+                joints,
+                status,
+                turn: turn_bits(&joints),
+            }
+        })
     }
 
     /// The values of joint `i` that [`turn_variants`](Self::turn_variants) tries for the
@@ -541,7 +552,8 @@ impl RobotModel {
                     .filter(|a3| elbow_status_bit(polar, *a3) == status & 2);
                 let (rad, deg, wanted) = if let Some(a3) = a3 {
                     let ang = beta - q3;
-                    let q2 = (l * ang.sin()).atan2(g.upper_arm + l * ang.cos()) - v.atan2(u);
+                    let (sa, ca) = sin_cos(ang);
+                    let q2 = (l * sa).atan2(g.upper_arm + l * ca) - v.atan2(u);
                     let q2_deg = wrap_deg(q2.to_degrees());
                     let wanted = match self.single_candidate(1, q2_deg)? {
                         Some(a2) => arm_status_bits(g, polar, a2, a3) == status & 3,
@@ -587,7 +599,7 @@ impl RobotModel {
                 continue;
             }
             let [q1, q2, q3] = *rad;
-            let r03 = axis_rotation(0, q1) * axis_rotation(1, q2 + q3);
+            let r03 = arm_rotation(q1, q2 + q3);
             let m = r03.transpose() * r;
             let sb = m[(1, 0)].hypot(m[(2, 0)]);
             let cb = m[(0, 0)];
@@ -701,8 +713,9 @@ impl RobotModel {
             };
             for q3 in [beta - gamma, beta + gamma] {
                 let ang = beta - q3;
-                let q2 = (l * ang.sin()).atan2(g.upper_arm + l * ang.cos()) - v.atan2(u);
-                let r03 = axis_rotation(0, q1) * axis_rotation(1, q2 + q3);
+                let (sa, ca) = sin_cos(ang);
+                let q2 = (l * sa).atan2(g.upper_arm + l * ca) - v.atan2(u);
+                let r03 = arm_rotation(q1, q2 + q3);
                 let m = r03.transpose() * r;
                 for (q4, q5, q6) in wrist(&m, hint_rad.map(|h| h[3])) {
                     let q = [q1, q2, q3, q4, q5, q6].map(|x| wrap_deg(x.to_degrees()));
@@ -714,6 +727,28 @@ impl RobotModel {
         }
         out
     }
+}
+
+/// The first of `cands` nearest to `current` (degrees).
+fn nearest_candidate(cands: &[f64], current: f64) -> f64 {
+    let mut best = cands[0];
+    for c in &cands[1..] {
+        if (c - current).abs() < (best - current).abs() {
+            best = *c;
+        }
+    }
+    best
+}
+
+/// KUKA Turn of a joint vector: bit i set when joint i is negative.
+fn turn_bits(joints_deg: &[f64; 6]) -> u8 {
+    let mut t = 0u8;
+    for (i, q) in joints_deg.iter().enumerate() {
+        if *q < 0.0 {
+            t |= 1 << i;
+        }
+    }
+    t
 }
 
 /// Status bits 0 and 1 of A2, A3 (degrees): the wrist centre behind the A1 axis, the
@@ -757,7 +792,18 @@ fn elbow_angle(g: &Geometry, l: f64, u: f64, v: f64) -> Option<f64> {
 
 /// Length and planar angle (rad) of the A3 → wrist centre vector in the arm plane at A3 = 0.
 fn forearm_polar(g: &Geometry) -> (f64, f64) {
-    (g.forearm.hypot(g.a4_drop), (-g.a4_drop).atan2(g.forearm))
+    thread_local! {
+        /// The last geometry's forearm and a4_drop, then its polar form (NaN: none yet):
+        /// every IK needs it, and its hypot and atan2 were a twelfth of one.
+        static LAST: std::cell::Cell<[f64; 4]> = const { std::cell::Cell::new([f64::NAN; 4]) };
+    }
+    let [forearm, drop, l, beta] = LAST.get();
+    if forearm.to_bits() == g.forearm.to_bits() && drop.to_bits() == g.a4_drop.to_bits() {
+        return (l, beta);
+    }
+    let (l, beta) = (g.forearm.hypot(g.a4_drop), (-g.a4_drop).atan2(g.forearm));
+    LAST.set([g.forearm, g.a4_drop, l, beta]);
+    (l, beta)
 }
 
 /// A shoulder/elbow branch of [`RobotModel::solve_in_status`]: A1..A3 in rad, in
@@ -790,24 +836,150 @@ fn wrist(m: &Matrix3<f64>, hint_q4: Option<f64>) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
-/// Rotation of joint `i` (0-based) by `q` radians about its axis.
-fn axis_rotation(i: usize, q: f64) -> Matrix3<f64> {
-    let a = JOINT_AXES[i];
-    *Rotation3::from_scaled_axis(Vector3::new(a[0], a[1], a[2]) * q).matrix()
+/// [`JOINT_AXES`] as (coordinate axis, sign): A1 −z, A2 +y, A3 +y, A4 −x, A5 +y, A6 −x.
+const AXIS: [(usize, f64); 6] = [
+    (2, -1.0),
+    (1, 1.0),
+    (1, 1.0),
+    (0, -1.0),
+    (1, 1.0),
+    (0, -1.0),
+];
+
+/// (sin x, cos x) from the `libm` crate (musl's kernels): within 1 ulp of the standard
+/// library's (glibc's), in 9.5 ns instead of 14.7 ns on the build machine; a placement
+/// of the simulated arm takes twelve.
+fn sin_cos(x: f64) -> (f64, f64) {
+    libm::sincos(x)
+}
+
+/// `r`·Rot_i(q) for joint `i` with (`s`, `c`) = (sin q, cos q): a rotation about a
+/// coordinate axis mixes two columns of `r` (the other two axes, in cyclic order).
+fn turn(r: &mut Matrix3<f64>, i: usize, s: f64, c: f64) {
+    let (k, sign) = AXIS[i];
+    let s = sign * s;
+    let (a, b) = ((k + 1) % 3, (k + 2) % 3);
+    let (ca, cb) = (r.column(a).into_owned(), r.column(b).into_owned());
+    r.set_column(a, &(ca * c + cb * s));
+    r.set_column(b, &(cb * c - ca * s));
+}
+
+/// Rot1(q1)·Rot2(q23): the rotation of the arm's frame up to A3 (A2 and A3 turn about
+/// the same axis), angles in radians.
+fn arm_rotation(q1: f64, q23: f64) -> Matrix3<f64> {
+    let mut r = Matrix3::identity();
+    for (i, q) in [(0, q1), (1, q23)] {
+        let (s, c) = sin_cos(q);
+        turn(&mut r, i, s, c);
+    }
+    r
+}
+
+/// The seven links L0..L6 of a chain as rotation matrices and translations (a 3×3
+/// product costs less than nalgebra's quaternion products: the FK of a placement took
+/// 340 ns with `Isometry3` products, ≈ 2.4× as long as with these; see
+/// docs/performance.md).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Links {
+    rot: [Matrix3<f64>; 7],
+    trans: [Vector3<f64>; 7],
+    /// Whether link i has no rotation (every nominal link): its product is skipped.
+    pure: [bool; 7],
+}
+
+impl Links {
+    /// The links of `links`.
+    pub fn of(links: &[Transform; 7]) -> Self {
+        Self {
+            rot: links.map(|l| *l.rotation.to_rotation_matrix().matrix()),
+            trans: links.map(|l| l.translation.vector),
+            pure: links.map(|l| l.rotation == nalgebra::UnitQuaternion::identity()),
+        }
+    }
+
+    /// The nominal links of `g` ([`Geometry::links`]: translations only).
+    fn nominal(g: &Geometry) -> Self {
+        Self {
+            rot: [Matrix3::identity(); 7],
+            trans: g.links().map(|l| l.translation.vector),
+            pure: [true; 7],
+        }
+    }
+}
+
+/// A frame of the chain as it is multiplied out.
+struct Frame {
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+}
+
+impl Frame {
+    /// This frame times Rot_i(q)·L(i+1).
+    fn step(&mut self, links: &Links, i: usize, q: f64) {
+        let (s, c) = sin_cos(q);
+        self.step_trig(links, i, s, c);
+    }
+
+    /// [`step`](Self::step) with (`s`, `c`) = (sin q, cos q).
+    fn step_trig(&mut self, links: &Links, i: usize, s: f64, c: f64) {
+        turn(&mut self.r, i, s, c);
+        self.t += self.r * links.trans[i + 1];
+        if !links.pure[i + 1] {
+            self.r *= links.rot[i + 1];
+        }
+    }
+
+    fn transform(&self) -> Transform {
+        Isometry3::from_parts(
+            Translation3::from(self.t),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                self.r,
+            )),
+        )
+    }
 }
 
 /// The chain L0·Rot1·L1·…·Rot6·L6 (angles in radians).
-fn chain(links: &[Transform; 7], q_rad: &[f64; 6]) -> Transform {
-    let mut t = links[0];
+fn chain(links: &Links, q_rad: &[f64; 6]) -> Frame {
+    let mut f = Frame {
+        r: links.rot[0],
+        t: links.trans[0],
+    };
     for (i, q) in q_rad.iter().enumerate() {
-        let a = JOINT_AXES[i];
-        t = t * Isometry3::rotation(Vector3::new(a[0], a[1], a[2]) * *q) * links[i + 1];
+        f.step(links, i, *q);
     }
-    t
+    f
+}
+
+/// Sines and cosines of six joint angles. A caller that evaluates a chain at fixed joint
+/// vectors moved by a few angles that change (the simulated arm's zero offsets, scaled
+/// per truth) adds the angles' sines and cosines instead of calling sin/cos: the error
+/// scaling of each simulated truth evaluates 800 such poses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointTrig([(f64, f64); 6]);
+
+impl JointTrig {
+    /// Of joint angles in degrees.
+    pub fn of_deg(joints_deg: &[f64; 6]) -> Self {
+        Self(joints_deg.map(|q| sin_cos(q.to_radians())))
+    }
+
+    /// Of the sums of these angles and `other`'s (angle addition).
+    pub fn plus(&self, other: &Self) -> Self {
+        Self(std::array::from_fn(|i| {
+            let ((sa, ca), (sb, cb)) = (self.0[i], other.0[i]);
+            (sa * cb + ca * sb, ca * cb - sa * sb)
+        }))
+    }
 }
 
 /// An angle in degrees wrapped into (−180, 180].
 fn wrap_deg(x: f64) -> f64 {
+    // Already wrapped (every angle from atan2, acos): what the remainder gives, without
+    // its libm call.
+    if x > -180.0 && x <= 180.0 {
+        return x;
+    }
     let mut y = x % 360.0;
     if y > 180.0 {
         y -= 360.0;
@@ -884,27 +1056,48 @@ impl PerturbedModel {
 
     /// The real arm's links L0..L6: each nominal link times its error (what [`fk`](Self::fk)
     /// multiplies out at every call).
-    pub fn links(&self) -> [Transform; 7] {
+    pub fn links(&self) -> Links {
         let mut links = self.nominal.geometry.links();
         for (l, e) in links.iter_mut().zip(&self.errors.links) {
             *l *= e;
         }
-        links
+        Links::of(&links)
     }
 
     /// [`fk`](Self::fk) with the links of [`links`](Self::links) computed once by the
     /// caller (a simulation that places the arm thousands of times): bit for bit `fk`.
-    pub fn fk_with_links(&self, links: &[Transform; 7], joints_deg: &[f64; 6]) -> Transform {
+    pub fn fk_with_links(&self, links: &Links, joints_deg: &[f64; 6]) -> Transform {
         let mut q = [0.0; 6];
         for i in 0..6 {
             q[i] = (joints_deg[i] + self.errors.joint_offsets_deg[i]).to_radians();
         }
-        chain(links, &q)
+        chain(links, &q).transform()
     }
 
     /// True base_T_tcp = true base_T_flange · flange_T_tool.
     pub fn fk_tcp(&self, joints_deg: &[f64; 6], tool: &Transform) -> Transform {
         self.fk(joints_deg) * tool
+    }
+
+    /// The sines and cosines of the zero offsets, for [`point_at`](Self::point_at).
+    pub fn offset_trig(&self) -> JointTrig {
+        JointTrig::of_deg(&self.errors.joint_offsets_deg)
+    }
+
+    /// Where the real arm puts `point` (flange frame, mm), in the base, with the links of
+    /// [`links`](Self::links) and the joints given by `trig`: the sines and cosines of the
+    /// turned angles, commanded angles plus [`offset_trig`](Self::offset_trig). The
+    /// position of `fk_with_links(links, joints) * point` to rounding (the same chain,
+    /// angles added instead of sin/cos of their sum, no quaternion).
+    pub fn point_at(&self, links: &Links, trig: &JointTrig, point: &Vector3<f64>) -> Vector3<f64> {
+        let mut f = Frame {
+            r: links.rot[0],
+            t: links.trans[0],
+        };
+        for (i, (s, c)) in trig.0.iter().enumerate() {
+            f.step_trig(links, i, *s, *c);
+        }
+        f.r * point + f.t
     }
 }
 
@@ -1016,9 +1209,8 @@ mod tests {
         assert!((x - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
     }
 
-    /// The study's fast paths give what the general ones give, bit for bit: the FK
-    /// stencil equals seven FK calls, the nearest solution in a Status equals `min_by`
-    /// over `ik`'s list filtered by it.
+    /// The study's fast path gives what the general one gives, bit for bit: the nearest
+    /// solution in a Status equals `min_by` over `ik`'s list filtered by it.
     #[test]
     fn fast_paths_are_bit_equal() {
         use rand::{Rng, SeedableRng};
@@ -1030,13 +1222,6 @@ mod tests {
                 let l = m.limits[i];
                 rng.random_range(l.min_deg..l.max_deg)
             });
-            let (at, steps) = m.fk_joint_steps(&q, 1e-4);
-            assert_eq!(at, m.fk(&q));
-            for (i, s) in steps.iter().enumerate() {
-                let mut qh = q;
-                qh[i] += 1e-4;
-                assert_eq!(*s, m.fk(&qh));
-            }
             let current: [f64; 6] = std::array::from_fn(|i| q[i] + rng.random_range(-30.0..30.0));
             let pose = m.fk(&q);
             for status in 0..8u8 {
@@ -1139,7 +1324,12 @@ mod tests {
         for _ in 0..2000 {
             let q = random_joints(&m, &mut rng);
             let (p, jac) = m.point_jacobian(&q, &point);
-            assert_eq!(p, (m.fk(&q) * point).coords);
+            // The same chain; `fk` also turns its rotation matrix into a quaternion.
+            let fk_p = (m.fk(&q) * point).coords;
+            assert!(
+                (p - fk_p).norm() <= 64.0 * f64::EPSILON * p.norm(),
+                "{p} vs {fk_p}"
+            );
             let (_, steps) = m.fk_joint_steps(&q, h_deg);
             let links = m.geometry.links();
             let mut t = links[0];

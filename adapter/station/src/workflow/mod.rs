@@ -263,14 +263,7 @@ impl Arm {
         current: &[f64; 6],
         what: &str,
     ) -> Result<reentry_kinematics::robot::IkSolution, WorkflowError> {
-        targets::reach_in(
-            &self.robot,
-            &self.tool,
-            base_t_tcp,
-            self.status(),
-            current,
-            what,
-        )
+        targets::HomeReach::of(self).reach(base_t_tcp, current, what)
     }
 }
 

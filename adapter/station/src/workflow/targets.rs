@@ -161,7 +161,18 @@ pub fn reach_in(
     current: &[f64; 6],
     what: &str,
 ) -> Result<IkSolution, WorkflowError> {
-    let flange = base_t_tcp * tool.inverse();
+    reach_flange(robot, &(base_t_tcp * tool.inverse()), status, current, what)
+}
+
+/// [`reach_in`] of the flange pose `flange` (base_T_tcp · tool⁻¹).
+fn reach_flange(
+    robot: &RobotModel,
+    flange: &Transform,
+    status: u8,
+    current: &[f64; 6],
+    what: &str,
+) -> Result<IkSolution, WorkflowError> {
+    let flange = *flange;
     // The same solution as the search below, without building the list; the list only
     // to say why there is none.
     if let Some(s) = robot.ik_nearest_in_status(&flange, status, current) {
@@ -207,6 +218,50 @@ pub fn reach_in(
     }
 }
 
+/// [`Arm::reach`] with what every call shares computed once: the home pose's Status and
+/// the tool's inverse (the accuracy study plans ~1800 targets per trial, and these were
+/// a sixth of each). The same solutions, bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HomeReach {
+    robot: RobotModel,
+    tool_inverse: Transform,
+    status: u8,
+    home: [f64; 6],
+}
+
+impl HomeReach {
+    /// The planner of `arm`.
+    pub fn of(arm: &Arm) -> Self {
+        Self {
+            robot: arm.robot,
+            tool_inverse: arm.tool.inverse(),
+            status: arm.status(),
+            home: arm.home,
+        }
+    }
+
+    /// [`Arm::reach`] from the home joints.
+    pub fn from_home(
+        &self,
+        base_t_tcp: &Transform,
+        what: &str,
+    ) -> Result<IkSolution, WorkflowError> {
+        self.reach(base_t_tcp, &self.home, what)
+    }
+
+    /// [`Arm::reach`]: the joints that put the TCP at `base_t_tcp` in the home
+    /// configuration, nearest to `current`.
+    pub fn reach(
+        &self,
+        base_t_tcp: &Transform,
+        current: &[f64; 6],
+        what: &str,
+    ) -> Result<IkSolution, WorkflowError> {
+        let flange = base_t_tcp * self.tool_inverse;
+        reach_flange(&self.robot, &flange, self.status, current, what)
+    }
+}
+
 /// A reproducible choice of `n` distinct work holes whose TCP pose (via `base_t_product`)
 /// the nominal arm reaches within its limits in the home configuration ([`Arm::reach`]):
 /// the holes are shuffled with `seed`
@@ -220,12 +275,26 @@ pub fn validation_holes(
     n: usize,
     seed: u64,
 ) -> Result<Vec<Hole>, WorkflowError> {
+    let chosen = validation_holes_reached(arm, holes, base_t_product, n, seed)?;
+    Ok(chosen.into_iter().map(|(h, _)| h).collect())
+}
+
+/// [`validation_holes`] with the solution that reaches each (a caller that plans the
+/// holes' approaches needs it again).
+pub fn validation_holes_reached(
+    arm: &Arm,
+    holes: &[Hole],
+    base_t_product: &Transform,
+    n: usize,
+    seed: u64,
+) -> Result<Vec<(Hole, IkSolution)>, WorkflowError> {
     let mut order: Vec<usize> = (0..holes.len()).collect();
     let mut rng = SplitMix64(seed);
     for i in (1..order.len()).rev() {
         let j = (rng.next() % (i as u64 + 1)) as usize;
         order.swap(i, j);
     }
+    let reach = HomeReach::of(arm);
     let mut out = Vec::with_capacity(n);
     for i in order {
         if out.len() == n {
@@ -236,8 +305,8 @@ pub fn validation_holes(
             continue;
         };
         let target = base_t_product * pose;
-        if arm.reach(&target, &arm.home, &h.name).is_ok() {
-            out.push(h.clone());
+        if let Ok(sol) = reach.from_home(&target, &h.name) {
+            out.push((h.clone(), sol));
         }
     }
     if out.len() < n {
