@@ -396,18 +396,27 @@ impl RobotModel {
     ) -> Option<IkSolution> {
         let mut best: Option<((f64, f64), [f64; 6])> = None;
         for q in principal {
-            // The candidates of turn_variants, joint by joint, in its order.
-            let mut cands = [[0.0; 3]; 6];
+            // Per joint: how many candidates turn_variants tries, the first, and the
+            // nearest to `current` (the first of equals).
             let mut counts = [0usize; 6];
+            let mut first = [0.0; 6];
+            let mut nearest = [0.0; 6];
             for i in 0..6 {
-                (cands[i], counts[i]) = self.turn_candidates(i, q[i]);
+                self.each_candidate(i, q[i], |c| {
+                    if counts[i] == 0 {
+                        first[i] = c;
+                        nearest[i] = c;
+                    } else if (c - current[i]).abs() < (nearest[i] - current[i]).abs() {
+                        nearest[i] = c;
+                    }
+                    counts[i] += 1;
+                });
             }
             if counts.contains(&0) {
                 continue;
             }
             // The Status depends on A2, A3 and A5 only: with one candidate each (ranges
             // narrower than 360°, as the KR 500's) it is that of every variant.
-            let first: [f64; 6] = std::array::from_fn(|i| cands[i][0]);
             let uniform = counts[1] == 1 && counts[2] == 1 && counts[4] == 1;
             if uniform && !known && self.status_turn(&first).0 != status {
                 continue;
@@ -416,16 +425,18 @@ impl RobotModel {
                 // Every variant has the Status, and the cost (largest change, then sum of
                 // squared changes) is least, in both parts, for the variant nearest to
                 // `current` joint by joint: the odometer's choice, the first of equals.
-                let joints: [f64; 6] =
-                    std::array::from_fn(|i| nearest_candidate(&cands[i][..counts[i]], current[i]));
-                let cost = joint_move_cost(&joints, current);
+                let cost = joint_move_cost(&nearest, current);
                 if best
                     .as_ref()
                     .is_none_or(|(b, _)| b.partial_cmp(&cost) == Some(std::cmp::Ordering::Greater))
                 {
-                    best = Some((cost, joints));
+                    best = Some((cost, nearest));
                 }
                 continue;
+            }
+            let mut cands = [[0.0; 3]; 6];
+            for i in 0..6 {
+                cands[i] = self.turn_candidates(i, q[i]).0;
             }
             // An odometer over the candidates, the last joint turning fastest.
             let mut idx = [0usize; 6];
@@ -470,27 +481,40 @@ impl RobotModel {
     /// The values of joint `i` that [`turn_variants`](Self::turn_variants) tries for the
     /// principal value `q` (degrees), in its order, and how many there are.
     fn turn_candidates(&self, i: usize, q: f64) -> ([f64; 3], usize) {
-        let lim = &self.limits[i];
         let mut out = [0.0; 3];
         let mut n = 0;
+        self.each_candidate(i, q, |c| {
+            out[n] = c;
+            n += 1;
+        });
+        (out, n)
+    }
+
+    /// [`turn_candidates`](Self::turn_candidates) one by one (no array indexed by a
+    /// count: its stores stalled the next loads, a sixth of an IK).
+    fn each_candidate(&self, i: usize, q: f64, mut f: impl FnMut(f64)) {
+        let lim = &self.limits[i];
         for v in [q - 360.0, q, q + 360.0] {
             // A value a rounding error beyond a limit (a pose taught at the limit) is
             // taken as the limit itself.
             if v >= lim.min_deg - LIMIT_EPS_DEG && v <= lim.max_deg + LIMIT_EPS_DEG {
-                out[n] = v.clamp(lim.min_deg, lim.max_deg);
-                n += 1;
+                f(v.clamp(lim.min_deg, lim.max_deg));
             }
         }
-        (out, n)
     }
 
     /// The one candidate of joint `i` for the principal value `q`: `Some(None)` when there
     /// is none, `None` when there are several (the caller then falls back to the general
     /// path).
     fn single_candidate(&self, i: usize, q: f64) -> Option<Option<f64>> {
-        match self.turn_candidates(i, q) {
-            (_, 0) => Some(None),
-            (c, 1) => Some(Some(c[0])),
+        let (mut n, mut one) = (0, 0.0);
+        self.each_candidate(i, q, |c| {
+            one = c;
+            n += 1;
+        });
+        match n {
+            0 => Some(None),
+            1 => Some(Some(one)),
             _ => None,
         }
     }
@@ -518,7 +542,7 @@ impl RobotModel {
     /// are within `solve`'s duplicate test or a joint has several candidates.
     fn branches_in_status(&self, w: &Vector3<f64>, status: u8) -> Option<([Branch; 4], usize)> {
         let g = &self.geometry;
-        let rho = w.x.hypot(w.y);
+        let rho = (w.x * w.x + w.y * w.y).sqrt();
         let q1_front = if rho < SINGULAR_EPS {
             0.0
         } else {
@@ -601,7 +625,7 @@ impl RobotModel {
             let [q1, q2, q3] = *rad;
             let r03 = arm_rotation(q1, q2 + q3);
             let m = r03.transpose() * r;
-            let sb = m[(1, 0)].hypot(m[(2, 0)]);
+            let sb = (m[(1, 0)] * m[(1, 0)] + m[(2, 0)] * m[(2, 0)]).sqrt();
             let cb = m[(0, 0)];
             if sb < SINGULAR_EPS {
                 for (q4, q5, q6) in wrist(&m, None) {
@@ -697,7 +721,7 @@ impl RobotModel {
         let r = rot.matrix();
         let p = pose.translation.vector;
         let w = p - g.flange_offset * r.column(0);
-        let rho = w.x.hypot(w.y);
+        let rho = (w.x * w.x + w.y * w.y).sqrt();
         let hint_rad = hint.map(|h| h.map(f64::to_radians));
         let q1_front = if rho < SINGULAR_EPS {
             hint_rad.map(|h| h[0]).unwrap_or(0.0)
@@ -727,17 +751,6 @@ impl RobotModel {
         }
         out
     }
-}
-
-/// The first of `cands` nearest to `current` (degrees).
-fn nearest_candidate(cands: &[f64], current: f64) -> f64 {
-    let mut best = cands[0];
-    for c in &cands[1..] {
-        if (c - current).abs() < (best - current).abs() {
-            best = *c;
-        }
-    }
-    best
 }
 
 /// KUKA Turn of a joint vector: bit i set when joint i is negative.
@@ -813,7 +826,7 @@ type Branch = ([f64; 3], [f64; 3], bool);
 /// Wrist angles (A4, A5, A6 in rad) solving Rx(−q4)·Ry(q5)·Rx(−q6) = m: two flips, or
 /// one solution at the singularity (A4 from the hint, else 0).
 fn wrist(m: &Matrix3<f64>, hint_q4: Option<f64>) -> Vec<(f64, f64, f64)> {
-    let sb = m[(1, 0)].hypot(m[(2, 0)]);
+    let sb = (m[(1, 0)] * m[(1, 0)] + m[(2, 0)] * m[(2, 0)]).sqrt();
     let cb = m[(0, 0)];
     if sb < SINGULAR_EPS {
         // m = Rx(a)·Ry(b)·Rx(c) with a = −q4, c = −q6 and b = 0 or π.

@@ -90,7 +90,7 @@ fn summary_json(s: &MethodSummary) -> Value {
 }
 
 /// The per-method figures: `paper`, `ours` (the default method) and every other.
-fn methods_json(s: &study::Study) -> Value {
+fn methods_json(s: &study::Tables) -> Value {
     let mut m = serde_json::Map::new();
     m.insert("paper".into(), summary_json(&s.summary(Method::Paper)));
     m.insert("ours".into(), summary_json(&s.summary(OURS)));
@@ -136,8 +136,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     for (name, svg) in s.plots() {
         write_atomic(&a.out.join(name), svg.as_bytes())?;
     }
+    let tables = s.tables();
     if a.json {
-        let v = study_json(&s, &config, elapsed);
+        let v = study_json(&tables, &config, elapsed);
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(ExitCode::SUCCESS);
     }
@@ -148,9 +149,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         sim.profile.name(),
         elapsed
     );
-    print_paper_table(&s);
-    print_rows(&s);
-    print_coverage(&s);
+    print_paper_table(&tables);
+    print_rows(&tables);
+    print_coverage(&tables);
     println!(
         "wrote {}/study.csv, errors_trial1.svg, max_error_by_trial.svg",
         a.out.display()
@@ -159,9 +160,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// The study as `--json` prints it.
-fn study_json(s: &study::Study, config: &StudyConfig, elapsed: f64) -> Value {
-    let rows = s.rows();
-    let (cal_mean, cal_max) = s.calibration();
+fn study_json(s: &study::Tables, config: &StudyConfig, elapsed: f64) -> Value {
+    let rows = &s.rows;
+    let (cal_mean, cal_max) = s.calibration;
     let cov = s.coverage();
     let cov_new = s.coverage_new_holes();
     json!({
@@ -190,9 +191,9 @@ fn study_json(s: &study::Study, config: &StudyConfig, elapsed: f64) -> Value {
 
 /// The table of every variant: the calibration, then one line per row with the paper's
 /// figure beside it.
-fn print_rows(s: &study::Study) {
-    let rows = s.rows();
-    let (cal_mean, cal_max) = s.calibration();
+fn print_rows(s: &study::Tables) {
+    let rows = &s.rows;
+    let (cal_mean, cal_max) = s.calibration;
     println!(
         "{:<12} {:>5} {:>7} | {:>6} {:>6} {:>6} | {:>6} {:>6} {:>6} | {:>7} {:>8} | paper",
         "method",
@@ -234,7 +235,7 @@ fn print_rows(s: &study::Study) {
         "".into(),
         "mean 0.2779, max 0.3905",
     );
-    for r in &rows {
+    for r in rows {
         line(
             r.variant.method.name(),
             r.variant.holes.to_string(),
@@ -250,7 +251,7 @@ fn print_rows(s: &study::Study) {
 }
 
 /// The coverage of the predicted 95 % error, at the validation poses and at fresh holes.
-fn print_coverage(s: &study::Study) {
+fn print_coverage(s: &study::Tables) {
     let cov = s.coverage();
     let cov_new = s.coverage_new_holes();
     println!(
@@ -268,7 +269,7 @@ fn print_coverage(s: &study::Study) {
 
 /// The paper's table beside the paper's method and ours in this budget (means over the
 /// trials of the per-trial mean and max).
-fn print_paper_table(s: &study::Study) {
+fn print_paper_table(s: &study::Tables) {
     let p = s.summary(Method::Paper);
     let o = s.summary(OURS);
     println!(
