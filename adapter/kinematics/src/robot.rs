@@ -888,10 +888,10 @@ fn arm_rotation(q1: f64, q23: f64) -> Matrix3<f64> {
     r
 }
 
-/// The seven links L0..L6 of a chain as rotation matrices and translations (a 3×3
-/// product costs less than nalgebra's quaternion products: the FK of a placement took
-/// 340 ns with `Isometry3` products, ≈ 2.4× as long as with these; see
-/// docs/performance.md).
+/// The seven links L0..L6 of a chain as rotation matrices and translations: a joint's
+/// rotation turns two columns, cheaper than nalgebra's quaternion products (the true FK
+/// took 286 ns with two `Isometry3` products per joint, 192 ns with these on the build
+/// machine; docs/performance.md).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Links {
     rot: [Matrix3<f64>; 7],

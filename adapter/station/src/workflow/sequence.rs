@@ -297,8 +297,7 @@ pub fn validation_plan(
 /// What [`validation_plan`] computes per hole before `base_t_product` enters: the
 /// approach and hole poses in {P} and the names. A caller that validates several
 /// corrections at the same holes (the accuracy study: every variant) computes them once;
-/// each plan is then two products and copies per hole (≈ 40 % of the plan's cost before),
-/// the same plan bit for bit.
+/// each plan is then two products and copies per hole, the same plan bit for bit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ValidationTargets {
     holes: Vec<ValidationTarget>,
