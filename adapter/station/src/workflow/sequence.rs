@@ -333,6 +333,39 @@ impl ValidationTargets {
         Ok(Self { holes })
     }
 
+    /// `plan` (one of these targets' plans) moved to the product at `base_t_product`: what
+    /// [`plan`](Self::plan) would return, without building its names again.
+    pub fn retarget(
+        &self,
+        plan: &mut Plan,
+        base_t_product: &Transform,
+    ) -> Result<(), WorkflowError> {
+        if plan.visits.len() != self.holes.len() {
+            return Err(WorkflowError::Config(format!(
+                "a plan of {} visits for {} validation holes",
+                plan.visits.len(),
+                self.holes.len()
+            )));
+        }
+        for (v, t) in plan.visits.iter_mut().zip(&self.holes) {
+            match &mut v.motion {
+                Some(Motion::Drill {
+                    approach, target, ..
+                }) if v.label == t.name => {
+                    *approach = base_t_product * t.approach;
+                    *target = base_t_product * t.hole;
+                }
+                _ => {
+                    return Err(WorkflowError::Config(format!(
+                        "visit {} is not validation pose {}",
+                        v.label, t.name
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The plan with the product at `base_t_product`.
     pub fn plan(&self, stage: &str, base_t_product: &Transform) -> Plan {
         let visits = self
