@@ -250,18 +250,28 @@ impl RobotModel {
         joints_deg: &[f64; 6],
         point: &Point3<f64>,
     ) -> (Vector3<f64>, [Vector3<f64>; 6]) {
+        self.point_jacobian_trig(&JointTrig::of_deg(joints_deg), point)
+    }
+
+    /// [`point_jacobian`](Self::point_jacobian) at the joints given by their sines and
+    /// cosines.
+    pub fn point_jacobian_trig(
+        &self,
+        trig: &JointTrig,
+        point: &Point3<f64>,
+    ) -> (Vector3<f64>, [Vector3<f64>; 6]) {
         let links = Links::nominal(&self.geometry);
         let mut f = Frame {
             r: links.rot[0],
             t: links.trans[0],
         };
         let mut axes = [(Vector3::zeros(), Vector3::zeros()); 6];
-        for (i, q) in joints_deg.iter().enumerate() {
+        for (i, (s, c)) in trig.0.iter().enumerate() {
             // Joint i turns about its axis in the frame f (before its rotation), through
             // f's origin.
             let (k, sign) = AXIS[i];
             axes[i] = (f.r.column(k) * sign, f.t);
-            f.step(&links, i, q.to_radians());
+            f.step_trig(&links, i, *s, *c);
         }
         let p = f.r * point.coords + f.t;
         (p, axes.map(|(a, o)| a.cross(&(p - o))))
@@ -977,6 +987,24 @@ impl JointTrig {
         Self(joints_deg.map(|q| sin_cos(q.to_radians())))
     }
 
+    /// Of small joint angles in degrees: for |x| ≤ 0.01 rad the series of sin and cos to
+    /// x⁵ and x⁴ (their next terms, below x⁷/5040 and x⁶/720, are under an ulp), else
+    /// sin/cos. The simulated arm's zero offsets, backlash and deflection are hundredths
+    /// of a degree.
+    pub fn of_small_deg(angles_deg: &[f64; 6]) -> Self {
+        Self(angles_deg.map(|a| {
+            let x = a.to_radians();
+            if x.abs() > 0.01 {
+                return sin_cos(x);
+            }
+            let x2 = x * x;
+            (
+                x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0)),
+                1.0 - x2 / 2.0 * (1.0 - x2 / 12.0),
+            )
+        }))
+    }
+
     /// Of the sums of these angles and `other`'s (angle addition).
     pub fn plus(&self, other: &Self) -> Self {
         Self(std::array::from_fn(|i| {
@@ -1090,6 +1118,20 @@ impl PerturbedModel {
     /// True base_T_tcp = true base_T_flange · flange_T_tool.
     pub fn fk_tcp(&self, joints_deg: &[f64; 6], tool: &Transform) -> Transform {
         self.fk(joints_deg) * tool
+    }
+
+    /// [`fk_with_links`](Self::fk_with_links) at the joints given by `trig`: the sines
+    /// and cosines of the turned angles, commanded angles plus the zero offsets (to
+    /// rounding the same pose).
+    pub fn fk_trig(&self, links: &Links, trig: &JointTrig) -> Transform {
+        let mut f = Frame {
+            r: links.rot[0],
+            t: links.trans[0],
+        };
+        for (i, (s, c)) in trig.0.iter().enumerate() {
+            f.step_trig(links, i, *s, *c);
+        }
+        f.transform()
     }
 
     /// The sines and cosines of the zero offsets, for [`point_at`](Self::point_at).
