@@ -241,7 +241,8 @@ impl RobotModel {
     }
 
     /// A point fixed in the flange frame (`point`, mm) at the joints (degrees), in the
-    /// base — `fk(joints_deg) * point` to rounding (the same chain, without `fk`'s conversion of its rotation to a quaternion) — and its derivative by each joint
+    /// base — `fk(joints_deg) * point` to rounding (the same chain, without `fk`'s
+    /// conversion of its rotation to a quaternion) — and its derivative by each joint
     /// angle, mm per rad: column i is aᵢ × (p − oᵢ), with aᵢ the unit axis of joint i and
     /// oᵢ the origin of its frame, both in the base, from the same pass down the chain
     /// (the positional part of the geometric Jacobian).
