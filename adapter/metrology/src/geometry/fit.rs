@@ -783,10 +783,12 @@ pub fn rigid_fit(
         pr,
         sol,
     };
-    if opts.robust {
-        set.remove_outliers(from, to, weights, opts)?;
-    }
-    set.finish(from, to, weights, opts)
+    let tested = if opts.robust {
+        set.remove_outliers(from, to, weights, opts)?
+    } else {
+        None
+    };
+    set.finish(from, to, weights, opts, tested)
 }
 
 /// Refuses a σ that is not finite and positive, coincident points, and a distance
@@ -830,14 +832,16 @@ struct ActiveSet {
 
 impl ActiveSet {
     /// The robust rounds: removes the worst pairs and solves again until none is
-    /// flagged; refuses more outliers than the options allow.
+    /// flagged; refuses more outliers than the options allow. Returns the test of the
+    /// final pairs when a round ended the search (what [`finish`](Self::finish) would
+    /// compute again: the leave-one-out test solves once per pair).
     fn remove_outliers(
         &mut self,
         from: &[Vector3<f64>],
         to: &[Vector3<f64>],
         weights: Option<&[f64]>,
         opts: &FitOptions,
-    ) -> Result<(), FitError> {
+    ) -> Result<Option<Tested>, FitError> {
         let n = from.len();
         let max_remove = ((n as f64) * opts.max_outlier_fraction).floor() as usize;
         let Self {
@@ -855,7 +859,7 @@ impl ActiveSet {
                 t.worst.into_iter().collect()
             };
             if worst.is_empty() {
-                break;
+                return Ok(Some(t));
             }
             if removed.len() + worst.len() > max_remove || n_act - worst.len() < 3 {
                 return Err(FitError::TooManyOutliers {
@@ -871,17 +875,18 @@ impl ActiveSet {
             *pr = Problem::new(from, to, weights, Some(active.as_slice()));
             *sol = pr.solve()?;
         }
-        Ok(())
+        Ok(None)
     }
 
     /// The fit on the final pairs: residuals, outlier flags, σ, the weak-rotation check
-    /// and the covariances.
+    /// and the covariances; `tested`: their test, when the robust rounds ran it.
     fn finish(
         self,
         from: &[Vector3<f64>],
         to: &[Vector3<f64>],
         weights: Option<&[f64]>,
         opts: &FitOptions,
+        tested: Option<Tested>,
     ) -> Result<RigidFit, FitError> {
         let Self {
             active,
@@ -890,7 +895,10 @@ impl ActiveSet {
             sol,
         } = self;
         let n = from.len();
-        let Tested { res, flagged, .. } = test_pairs(from, to, weights, &active, &pr, &sol, opts);
+        let Tested { res, flagged, .. } = match tested {
+            Some(t) => t,
+            None => test_pairs(from, to, weights, &active, &pr, &sol, opts),
+        };
         let n_used = n - removed.len();
         let (sigma, sigma_estimate) = sigma_for(n_used, res.ss_w, opts);
         let weak = check_degenerate(&sol, sigma, opts)?;
