@@ -861,14 +861,21 @@ fn wrist(m: &Matrix3<f64>, hint_q4: Option<f64>) -> Vec<(f64, f64, f64)> {
 }
 
 /// [`JOINT_AXES`] as (coordinate axis, sign): A1 −z, A2 +y, A3 +y, A4 −x, A5 +y, A6 −x.
-const AXIS: [(usize, f64); 6] = [
-    (2, -1.0),
-    (1, 1.0),
-    (1, 1.0),
-    (0, -1.0),
-    (1, 1.0),
-    (0, -1.0),
-];
+const AXIS: [(usize, f64); 6] = {
+    let mut out = [(0, 0.0); 6];
+    let mut i = 0;
+    while i < 6 {
+        let mut k = 0;
+        while k < 3 {
+            if JOINT_AXES[i][k] != 0.0 {
+                out[i] = (k, JOINT_AXES[i][k]);
+            }
+            k += 1;
+        }
+        i += 1;
+    }
+    out
+};
 
 /// (sin x, cos x) from the `libm` crate (musl's kernels): within 1 ulp of the standard
 /// library's (glibc's), in 9.5 ns instead of 14.7 ns on the build machine; a placement
