@@ -1414,6 +1414,26 @@ mod tests {
         }
     }
 
+    /// The small-angle series and the angle addition give sin/cos of the sum to rounding:
+    /// the sum's radians at |q| ≤ 350° carry up to 4 ulp of 1 (ulp(6.1) = 4ε), the
+    /// products and sums of the addition ≤ 3 ulp, sin/cos themselves ≤ 1.
+    #[test]
+    fn joint_trig_adds_angles_to_rounding() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..20_000 {
+            let q: [f64; 6] = std::array::from_fn(|_| rng.random_range(-350.0..350.0));
+            // Up to 0.01 rad by the series, beyond it by sin/cos.
+            let small: [f64; 6] = std::array::from_fn(|_| rng.random_range(-0.7..0.7));
+            let sum = JointTrig::of_deg(&q).plus(&JointTrig::of_small_deg(&small));
+            for i in 0..6 {
+                let (s, c) = (q[i] + small[i]).to_radians().sin_cos();
+                let tol = 8.0 * f64::EPSILON;
+                assert!((sum.0[i].0 - s).abs() <= tol, "{} + {}", q[i], small[i]);
+                assert!((sum.0[i].1 - c).abs() <= tol, "{} + {}", q[i], small[i]);
+            }
+        }
+    }
+
     #[test]
     fn fk_tcp_appends_the_tool() {
         let m = RobotModel::kr500_r2830();

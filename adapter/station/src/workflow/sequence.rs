@@ -627,6 +627,30 @@ mod tests {
     }
 
     #[test]
+    fn a_retargeted_validation_plan_is_the_plan_built_for_its_product() -> Result<(), WorkflowError>
+    {
+        let holes = [hole("H1", 250.0), hole("H2", 900.0)];
+        let targets = ValidationTargets::new(&holes, &Vector3::x(), 150.0)?;
+        let moved = Transform::new(Vector3::new(3.0, -2.0, 1.5), Vector3::new(1e-3, 0.0, 2e-3));
+        let mut plan = targets.plan("validate", &Transform::identity());
+        targets.retarget(&mut plan, &moved)?;
+        assert_eq!(
+            plan,
+            validation_plan("validate", &holes, &moved, &Vector3::x(), 150.0)?
+        );
+        // A plan of other holes is refused, not moved.
+        let other = ValidationTargets::new(&holes[..1], &Vector3::x(), 150.0)?;
+        assert!(other.retarget(&mut plan, &moved).is_err());
+        let swapped = ValidationTargets::new(
+            &[hole("H2", 900.0), hole("H1", 250.0)],
+            &Vector3::x(),
+            150.0,
+        )?;
+        assert!(swapped.retarget(&mut plan, &moved).is_err());
+        Ok(())
+    }
+
+    #[test]
     fn a_validation_approaches_each_hole_like_the_drill() -> Result<(), WorkflowError> {
         let holes = [hole("H7", 250.0)];
         let plan = validation_plan(

@@ -172,16 +172,15 @@ fn reach_flange(
     current: &[f64; 6],
     what: &str,
 ) -> Result<IkSolution, WorkflowError> {
-    let flange = *flange;
     // The same solution as the search below, without building the list; the list only
     // to say why there is none.
-    if let Some(s) = robot.ik_nearest_in_status(&flange, status, current) {
+    if let Some(s) = robot.ik_nearest_in_status(flange, status, current) {
         return Ok(s);
     }
-    let all = robot.ik(&flange);
+    let all = robot.ik(flange);
     if all.is_empty() {
         // No solution at all: the model says why (out of reach, or which limit).
-        let reason = match robot.ik_nearest(&flange, current) {
+        let reason = match robot.ik_nearest(flange, current) {
             Err(e) => e.to_string(),
             Ok(_) => "no inverse solution within the joint limits".to_string(),
         };
