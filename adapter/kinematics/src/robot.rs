@@ -99,17 +99,21 @@ impl Geometry {
 
     /// The seven fixed links L0..L6 of the chain (see the module doc).
     pub fn links(&self) -> [Transform; 7] {
-        let tr = |x: f64, y: f64, z: f64| {
-            Isometry3::from_parts(Translation3::new(x, y, z), Default::default())
-        };
+        self.link_offsets()
+            .map(|t| Isometry3::from_parts(Translation3::from(t), Default::default()))
+    }
+
+    /// The translations of [`links`](Self::links) (the nominal links do not rotate).
+    fn link_offsets(&self) -> [Vector3<f64>; 7] {
+        let z = Vector3::zeros();
         [
-            Transform::identity(),
-            tr(self.a2_offset, 0.0, self.a2_height),
-            tr(self.upper_arm, 0.0, 0.0),
-            tr(self.forearm, 0.0, -self.a4_drop),
-            Transform::identity(),
-            Transform::identity(),
-            tr(self.flange_offset, 0.0, 0.0),
+            z,
+            Vector3::new(self.a2_offset, 0.0, self.a2_height),
+            Vector3::new(self.upper_arm, 0.0, 0.0),
+            Vector3::new(self.forearm, 0.0, -self.a4_drop),
+            z,
+            z,
+            Vector3::new(self.flange_offset, 0.0, 0.0),
         ]
     }
 
@@ -276,6 +280,37 @@ impl RobotModel {
         }
         let p = f.r * point.coords + f.t;
         (p, axes.map(|(a, o)| a.cross(&(p - o))))
+    }
+
+    /// The height gradient of a point fixed in the flange frame (`point`, mm): ∂z/∂qᵢ in
+    /// the base, mm per rad, at the joints given by their sines and cosines — the z row of
+    /// [`point_jacobian`](Self::point_jacobian) to rounding. (aᵢ × (p − oᵢ))·ẑ with
+    /// p − oᵢ from a pass up from the flange (a vector per joint) and the base's ẑ in each
+    /// joint's frame from a pass down (a row vector), not the frames of the whole chain:
+    /// the payload's gravity torques of a simulated placement need only this row.
+    pub fn point_height_gradient(&self, trig: &JointTrig, point: &Point3<f64>) -> [f64; 6] {
+        // The nominal links only translate.
+        let offsets = self.geometry.link_offsets();
+        // z_i: the base's z row in the frame before joint i turns (nominal links do not
+        // rotate, so only the joints turn it).
+        let mut z = [Vector3::z(); 6];
+        for i in 1..6 {
+            let (s, c) = trig.0[i - 1];
+            // Row vector times Rot: the transpose turned the other way.
+            z[i] = rotate(i - 1, -s, c, &z[i - 1]);
+        }
+        let mut v = point.coords + offsets[6];
+        let mut grad = [0.0; 6];
+        for i in (0..6).rev() {
+            let (s, c) = trig.0[i];
+            // p − oᵢ in the frame before joint i turns, where its axis is ±e_k.
+            v = rotate(i, s, c, &v);
+            let (a, b, sign) = TURNED[i];
+            // e_k × v has components −v_b at a and v_a at b.
+            grad[i] = sign * (z[i][b] * v[a] - z[i][a] * v[b]);
+            v += offsets[i];
+        }
+        grad
     }
 
     /// Position of the wrist centre (intersection of A4, A5, A6) in the base, mm.
@@ -877,6 +912,20 @@ const AXIS: [(usize, f64); 6] = {
     out
 };
 
+/// The two coordinates each joint's rotation mixes (the others after its axis k, in
+/// cyclic order: (k + 1) mod 3, (k + 2) mod 3) and the axis's sign, from [`AXIS`] at
+/// compile time: the chains look them up instead of dividing by 3 at every step.
+const TURNED: [(usize, usize, f64); 6] = {
+    let mut out = [(0, 0, 0.0); 6];
+    let mut i = 0;
+    while i < 6 {
+        let (k, sign) = AXIS[i];
+        out[i] = ((k + 1) % 3, (k + 2) % 3, sign);
+        i += 1;
+    }
+    out
+};
+
 /// (sin x, cos x) from the `libm` crate (musl's kernels): within 1 ulp of the standard
 /// library's (glibc's), in 9.5 ns instead of 14.7 ns on the build machine; a placement
 /// of the simulated arm takes twelve.
@@ -887,9 +936,8 @@ fn sin_cos(x: f64) -> (f64, f64) {
 /// `r`·Rot_i(q) for joint `i` with (`s`, `c`) = (sin q, cos q): a rotation about a
 /// coordinate axis mixes two columns of `r` (the other two axes, in cyclic order).
 fn turn(r: &mut Matrix3<f64>, i: usize, s: f64, c: f64) {
-    let (k, sign) = AXIS[i];
+    let (a, b, sign) = TURNED[i];
     let s = sign * s;
-    let (a, b) = ((k + 1) % 3, (k + 2) % 3);
     let (ca, cb) = (r.column(a).into_owned(), r.column(b).into_owned());
     r.set_column(a, &(ca * c + cb * s));
     r.set_column(b, &(cb * c - ca * s));
@@ -932,9 +980,58 @@ impl Links {
     fn nominal(g: &Geometry) -> Self {
         Self {
             rot: [Matrix3::identity(); 7],
-            trans: g.links().map(|l| l.translation.vector),
+            trans: g.link_offsets(),
             pure: [true; 7],
         }
+    }
+
+    /// base_T_flange of this chain at the joints given by `trig` (the sines and cosines of
+    /// the turned angles).
+    pub fn flange(&self, trig: &JointTrig) -> Transform {
+        let mut f = Frame {
+            r: self.rot[0],
+            t: self.trans[0],
+        };
+        for (i, (s, c)) in trig.0.iter().enumerate() {
+            f.step_trig(self, i, *s, *c);
+        }
+        f.transform()
+    }
+
+    /// Where this chain puts `point` (flange frame, mm) at the joints of `trig`, in the
+    /// base: the position of `flange(trig) * point` to rounding, multiplied out from the
+    /// flange down (`L0·Rot1·(L1·…·(Rot6·(L6·p)))`): a vector per step instead of a frame,
+    /// about a third of the flops.
+    pub fn point(&self, trig: &JointTrig, point: &Vector3<f64>) -> Vector3<f64> {
+        let mut v = self.link_times(6, point);
+        for i in (0..6).rev() {
+            let (s, c) = trig.0[i];
+            v = rotate(i, s, c, &v);
+            v = self.link_times(i, &v);
+        }
+        v
+    }
+
+    /// L_i·v.
+    fn link_times(&self, i: usize, v: &Vector3<f64>) -> Vector3<f64> {
+        if self.pure[i] {
+            v + self.trans[i]
+        } else {
+            self.rot[i] * v + self.trans[i]
+        }
+    }
+}
+
+/// Rot_i(q)·v for joint `i` with (`s`, `c`) = (sin q, cos q) (the rotation of [`turn`]),
+/// each axis written out: a vector built whole, not two coordinates stored by index (a
+/// wide load after narrow stores stalls, two thirds of a gradient's time).
+fn rotate(i: usize, s: f64, c: f64, v: &Vector3<f64>) -> Vector3<f64> {
+    let (k, sign) = AXIS[i];
+    let s = sign * s;
+    match k {
+        0 => Vector3::new(v.x, c * v.y - s * v.z, s * v.y + c * v.z),
+        1 => Vector3::new(s * v.z + c * v.x, v.y, c * v.z - s * v.x),
+        _ => Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z),
     }
 }
 
@@ -1132,14 +1229,7 @@ impl PerturbedModel {
     /// and cosines of the turned angles, commanded angles plus the zero offsets (to
     /// rounding the same pose).
     pub fn fk_trig(&self, links: &Links, trig: &JointTrig) -> Transform {
-        let mut f = Frame {
-            r: links.rot[0],
-            t: links.trans[0],
-        };
-        for (i, (s, c)) in trig.0.iter().enumerate() {
-            f.step_trig(links, i, *s, *c);
-        }
-        f.transform()
+        links.flange(trig)
     }
 
     /// The sines and cosines of the zero offsets, for [`point_at`](Self::point_at).
@@ -1151,16 +1241,10 @@ impl PerturbedModel {
     /// [`links`](Self::links) and the joints given by `trig`: the sines and cosines of the
     /// turned angles, commanded angles plus [`offset_trig`](Self::offset_trig). The
     /// position of `fk_with_links(links, joints) * point` to rounding (the same chain,
-    /// angles added instead of sin/cos of their sum, no quaternion).
+    /// angles added instead of sin/cos of their sum, [`Links::point`]'s pass from the
+    /// flange down, no quaternion).
     pub fn point_at(&self, links: &Links, trig: &JointTrig, point: &Vector3<f64>) -> Vector3<f64> {
-        let mut f = Frame {
-            r: links.rot[0],
-            t: links.trans[0],
-        };
-        for (i, (s, c)) in trig.0.iter().enumerate() {
-            f.step_trig(links, i, *s, *c);
-        }
-        f.r * point + f.t
+        links.point(trig, point)
     }
 }
 
@@ -1409,6 +1493,48 @@ mod tests {
                     "{q:?} A{}: {fd} vs {}",
                     i + 1,
                     jac[i]
+                );
+            }
+        }
+    }
+
+    /// The passes from the flange down agree with the frames multiplied out from the base
+    /// to rounding: each of the 13 steps rounds a few ulp of values below the arm's reach
+    /// plus the point's offset (< 4000 mm), so 64 ulp of that bounds the sum.
+    #[test]
+    fn flange_down_passes_agree_with_the_chain() {
+        let m = RobotModel::kr500_r2830();
+        let arm = PerturbedModel::new(m, {
+            let mut e = KinematicErrors::none();
+            e.links[2] = Isometry3::new(
+                Vector3::new(0.3, -0.2, 0.1),
+                Vector3::new(1e-3, 2e-3, -1e-3),
+            );
+            e.links[5] = Isometry3::new(
+                Vector3::new(-0.1, 0.2, 0.4),
+                Vector3::new(-2e-3, 1e-3, 3e-3),
+            );
+            e
+        });
+        let links = arm.links();
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let point = Point3::new(350.0, -40.0, 120.0);
+        let tol = 64.0 * f64::EPSILON * 4000.0;
+        for _ in 0..2000 {
+            let q = random_joints(&m, &mut rng);
+            let trig = JointTrig::of_deg(&q);
+            let chained = (links.flange(&trig) * point).coords;
+            let down = links.point(&trig, &point.coords);
+            assert!((down - chained).norm() <= tol, "{q:?}: {down} vs {chained}");
+            let (_, jac) = m.point_jacobian_trig(&trig, &point);
+            let grad = m.point_height_gradient(&trig, &point);
+            for i in 0..6 {
+                assert!(
+                    (grad[i] - jac[i].z).abs() <= tol,
+                    "{q:?} A{}: {} vs {}",
+                    i + 1,
+                    grad[i],
+                    jac[i].z
                 );
             }
         }
