@@ -120,7 +120,7 @@ impl Geometry {
     /// φ of Status bit 1: the A3 angle (degrees) at which the wrist centre lies on the
     /// line through A2 and A3 (the stretched arm).
     pub fn stretch_angle_deg(&self) -> f64 {
-        (-self.a4_drop).atan2(self.forearm).to_degrees()
+        atan2(-self.a4_drop, self.forearm).to_degrees()
     }
 }
 
@@ -592,7 +592,7 @@ impl RobotModel {
         let q1_front = if rho < SINGULAR_EPS {
             0.0
         } else {
-            (-w.y).atan2(w.x)
+            atan2(-w.y, w.x)
         };
         let polar = forearm_polar(g);
         let (l, beta) = polar;
@@ -623,10 +623,13 @@ impl RobotModel {
                 let (rad, deg, wanted) = if let Some(a3) = a3 {
                     let ang = beta - q3;
                     let (sa, ca) = sin_cos(ang);
-                    let q2 = (l * sa).atan2(g.upper_arm + l * ca) - v.atan2(u);
+                    let q2 = atan2(l * sa, g.upper_arm + l * ca) - atan2(v, u);
                     let q2_deg = wrap_deg(q2.to_degrees());
                     let wanted = match self.single_candidate(1, q2_deg)? {
-                        Some(a2) => arm_status_bits(g, polar, a2, a3) == status & 3,
+                        // From 1 mm off the A1 axis the shoulder was chosen by its bit 0
+                        // (above) and A3 by bit 1: both are the wanted ones without the
+                        // two cosines of arm_status_bits.
+                        Some(a2) => rho >= 1.0 || arm_status_bits(g, polar, a2, a3) == status & 3,
                         None => false,
                     };
                     ([q1, q2, q3], [q1_deg, q2_deg, q3_deg], wanted)
@@ -670,10 +673,14 @@ impl RobotModel {
             }
             let [q1, q2, q3] = *rad;
             let r03 = arm_rotation(q1, q2 + q3);
-            let m = r03.transpose() * r;
-            let sb = (m[(1, 0)] * m[(1, 0)] + m[(2, 0)] * m[(2, 0)]).sqrt();
-            let cb = m[(0, 0)];
+            // The entries of m = R03ᵀ·R the wrist needs: column 0 and row 0 (the same sums,
+            // in the same order, as the product's).
+            let at = |i: usize, j: usize| r03.column(i).dot(&r.column(j));
+            let (m00, m10, m20, m01, m02) = (at(0, 0), at(1, 0), at(2, 0), at(0, 1), at(0, 2));
+            let sb = (m10 * m10 + m20 * m20).sqrt();
+            let cb = m00;
             if sb < SINGULAR_EPS {
+                let m = r03.transpose() * r;
                 for (q4, q5, q6) in wrist(&m, None) {
                     let q = [q1, q2, q3, q4, q5, q6].map(|x| wrap_deg(x.to_degrees()));
                     match self.single_candidate(4, q[4])? {
@@ -683,7 +690,7 @@ impl RobotModel {
                 }
                 continue;
             }
-            let b_abs = sb.atan2(cb);
+            let b_abs = atan2(sb, cb);
             let flips = [1.0f64, -1.0].map(|s| {
                 let b = s * b_abs;
                 (s, b, wrap_deg(b.to_degrees()))
@@ -698,8 +705,8 @@ impl RobotModel {
                 if wrist_status_bit(a5) != status & 4 {
                     continue;
                 }
-                let a = (s * m[(1, 0)]).atan2(-s * m[(2, 0)]);
-                let c = (s * m[(0, 1)]).atan2(s * m[(0, 2)]);
+                let a = atan2(s * m10, -s * m20);
+                let c = atan2(s * m01, s * m02);
                 let q = [
                     deg[0],
                     deg[1],
@@ -772,7 +779,7 @@ impl RobotModel {
         let q1_front = if rho < SINGULAR_EPS {
             hint_rad.map(|h| h[0]).unwrap_or(0.0)
         } else {
-            (-w.y).atan2(w.x)
+            atan2(-w.y, w.x)
         };
         let (l, beta) = forearm_polar(g);
         let mut out: Vec<[f64; 6]> = Vec::with_capacity(8);
@@ -784,7 +791,7 @@ impl RobotModel {
             for q3 in [beta - gamma, beta + gamma] {
                 let ang = beta - q3;
                 let (sa, ca) = sin_cos(ang);
-                let q2 = (l * sa).atan2(g.upper_arm + l * ca) - v.atan2(u);
+                let q2 = atan2(l * sa, g.upper_arm + l * ca) - atan2(v, u);
                 let r03 = arm_rotation(q1, q2 + q3);
                 let m = r03.transpose() * r;
                 for (q4, q5, q6) in wrist(&m, hint_rad.map(|h| h[3])) {
@@ -818,7 +825,7 @@ fn arm_status_bits(g: &Geometry, polar: (f64, f64), a2_deg: f64, a3_deg: f64) ->
     let q3 = a3_deg.to_radians();
     let (l, beta) = polar;
     // x of the wrist centre in the A1-rotated frame (planar arm, A2..A3 angles).
-    let x_a1 = g.a2_offset + g.upper_arm * q2.cos() + l * (beta - q3 - q2).cos();
+    let x_a1 = g.a2_offset + g.upper_arm * cos(q2) + l * cos(beta - q3 - q2);
     let shoulder = if x_a1 < 0.0 { 1 } else { 0 };
     shoulder | elbow_status_bit(polar, a3_deg)
 }
@@ -846,7 +853,7 @@ fn elbow_angle(g: &Geometry, l: f64, u: f64, v: f64) -> Option<f64> {
     if !(-1.0 - 1e-12..=1.0 + 1e-12).contains(&c) {
         return None;
     }
-    Some(c.clamp(-1.0, 1.0).acos())
+    Some(libm::acos(c.clamp(-1.0, 1.0)))
 }
 
 /// Length and planar angle (rad) of the A3 → wrist centre vector in the arm plane at A3 = 0.
@@ -860,7 +867,7 @@ fn forearm_polar(g: &Geometry) -> (f64, f64) {
     if forearm.to_bits() == g.forearm.to_bits() && drop.to_bits() == g.a4_drop.to_bits() {
         return (l, beta);
     }
-    let (l, beta) = (g.forearm.hypot(g.a4_drop), (-g.a4_drop).atan2(g.forearm));
+    let (l, beta) = (g.forearm.hypot(g.a4_drop), atan2(-g.a4_drop, g.forearm));
     LAST.set([g.forearm, g.a4_drop, l, beta]);
     (l, beta)
 }
@@ -878,18 +885,18 @@ fn wrist(m: &Matrix3<f64>, hint_q4: Option<f64>) -> Vec<(f64, f64, f64)> {
         // m = Rx(a)·Ry(b)·Rx(c) with a = −q4, c = −q6 and b = 0 or π.
         let a = -hint_q4.unwrap_or(0.0);
         if cb > 0.0 {
-            let c = m[(2, 1)].atan2(m[(1, 1)]) - a;
+            let c = atan2(m[(2, 1)], m[(1, 1)]) - a;
             return vec![(-a, 0.0, -c)];
         }
-        let c = a + (-m[(2, 1)]).atan2(m[(1, 1)]);
+        let c = a + atan2(-m[(2, 1)], m[(1, 1)]);
         return vec![(-a, PI, -c)];
     }
     [1.0, -1.0]
         .into_iter()
         .map(|s: f64| {
-            let b = s * sb.atan2(cb);
-            let a = (s * m[(1, 0)]).atan2(-s * m[(2, 0)]);
-            let c = (s * m[(0, 1)]).atan2(s * m[(0, 2)]);
+            let b = s * atan2(sb, cb);
+            let a = atan2(s * m[(1, 0)], -s * m[(2, 0)]);
+            let c = atan2(s * m[(0, 1)], s * m[(0, 2)]);
             (-a, b, -c)
         })
         .collect()
@@ -931,6 +938,17 @@ const TURNED: [(usize, usize, f64); 6] = {
 /// of the simulated arm takes twelve.
 fn sin_cos(x: f64) -> (f64, f64) {
     libm::sincos(x)
+}
+
+/// atan2 from the `libm` crate, as [`sin_cos`]: within 1 ulp of glibc's, 14 ns instead of
+/// 17 ns on the build machine; an IK takes six.
+fn atan2(y: f64, x: f64) -> f64 {
+    libm::atan2(y, x)
+}
+
+/// cos from the `libm` crate (the Status's shoulder bit, with [`atan2`]'s reasoning).
+fn cos(x: f64) -> f64 {
+    libm::cos(x)
 }
 
 /// `r`·Rot_i(q) for joint `i` with (`s`, `c`) = (sin q, cos q): a rotation about a
@@ -1421,11 +1439,11 @@ mod tests {
         }
         // Wrist centre on the A1 axis: A2/A3 put it at x_a1 = 0 (solve A2 for A3 = 60°).
         let g = m.geometry;
-        let (l, beta) = (g.forearm.hypot(g.a4_drop), (-g.a4_drop).atan2(g.forearm));
+        let (l, beta) = (g.forearm.hypot(g.a4_drop), atan2(-g.a4_drop, g.forearm));
         for k in 0..200 {
             let a3 = (40.0 + 0.3 * k as f64).to_radians();
             // x_a1(q2) = a2_offset + upper·cos q2 + l·cos(beta − a3 − q2) = 0 by bisection.
-            let f = |q2: f64| g.a2_offset + g.upper_arm * q2.cos() + l * (beta - a3 - q2).cos();
+            let f = |q2: f64| g.a2_offset + g.upper_arm * cos(q2) + l * cos(beta - a3 - q2);
             let (mut lo, mut hi) = (-130f64.to_radians(), 20f64.to_radians());
             if f(lo).signum() == f(hi).signum() {
                 continue;
