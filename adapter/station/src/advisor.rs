@@ -893,13 +893,79 @@ impl UnseenBudget {
         x: &Vector3<f64>,
         c: &Vector3<f64>,
     ) -> Matrix3<f64> {
-        let mut cov = Matrix3::identity() * self.tcp_offset_sigma_mm.powi(2);
+        self.at(b_t_p).covariance(x, c)
+    }
+
+    /// [`covariance`](Self::covariance) for the station with B_T_P `b_t_p`, its parts
+    /// that do not depend on the hole computed once.
+    pub fn at(&self, b_t_p: &Transform) -> UnseenAt {
+        UnseenAt {
+            tcp_offset_var: self.tcp_offset_sigma_mm.powi(2),
+            part_strain_var: self.part_strain_sigma.powi(2),
+            product: self
+                .product
+                .as_ref()
+                .map(|(c6, m_t_p)| ProductInBase::new(c6, m_t_p, b_t_p)),
+        }
+    }
+}
+
+/// [`UnseenBudget::covariance`] of one station ([`UnseenBudget::at`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UnseenAt {
+    tcp_offset_var: f64,
+    part_strain_var: f64,
+    product: Option<ProductInBase>,
+}
+
+impl UnseenAt {
+    /// The covariance (mm², B axes) at `x` (B) with the reference holes' centroid `c`.
+    pub fn covariance(&self, x: &Vector3<f64>, c: &Vector3<f64>) -> Matrix3<f64> {
+        let mut cov = Matrix3::identity() * self.tcp_offset_var;
         let d = x - c;
-        cov += d * d.transpose() * self.part_strain_sigma.powi(2);
-        if let Some((c6, m_t_p)) = &self.product {
-            cov += product_position_covariance(c6, m_t_p, b_t_p, x);
+        cov += d * d.transpose() * self.part_strain_var;
+        if let Some(product) = &self.product {
+            cov += product.at(x);
         }
         cov
+    }
+}
+
+/// [`product_position_covariance`] of one B_T_P with the rotation into B applied to the
+/// fit's covariance once: with J = [−[R_MP·P]× | I] and R = R_BM,
+/// R·J·C·Jᵀ·Rᵀ = S·A·Sᵀ − S·B − (S·B)ᵀ + D for S = [R_BP·P]× = [x − t_BP]× and A, B, D the
+/// rotation, cross and translation blocks of C turned into B (R·[v]×·Rᵀ = [R·v]×): two
+/// 3×3 products per hole instead of the 3×6 propagation and the rotation back.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ProductInBase {
+    /// t_BP, the origin of {P} in B.
+    origin: Vector3<f64>,
+    rotation: Matrix3<f64>,
+    cross: Matrix3<f64>,
+    translation: Matrix3<f64>,
+}
+
+impl ProductInBase {
+    fn new(c6: &Matrix6<f64>, m_t_p: &Transform, b_t_p: &Transform) -> Self {
+        let r = (b_t_p.rotation * m_t_p.rotation.inverse())
+            .to_rotation_matrix()
+            .into_inner();
+        let block = |i: usize, j: usize| {
+            let b: Matrix3<f64> = c6.fixed_view::<3, 3>(i, j).into_owned();
+            r * b * r.transpose()
+        };
+        Self {
+            origin: b_t_p.translation.vector,
+            rotation: block(0, 0),
+            cross: block(0, 3),
+            translation: block(3, 3),
+        }
+    }
+
+    fn at(&self, x: &Vector3<f64>) -> Matrix3<f64> {
+        let s = skew(&(x - self.origin));
+        let sb = s * self.cross;
+        s * self.rotation * s.transpose() - sb - sb.transpose() + self.translation
     }
 }
 
@@ -1055,7 +1121,12 @@ impl RehearsalModel {
 
     /// Predicted 95 % error (mm) at hole `p` (in {P}) of a station with B_T_P `b_t_p`.
     pub fn predicted_95(&self, b_t_p: &Transform, p: &Vector3<f64>) -> f64 {
-        let x = (b_t_p * Point3::from(*p)).coords;
+        self.predictor(b_t_p).at(p)
+    }
+
+    /// [`predicted_95`](Self::predicted_95) for the station with B_T_P `b_t_p`, what does
+    /// not depend on the hole computed once (a study predicts a hundred holes per model).
+    pub fn predictor(&self, b_t_p: &Transform) -> Predictor<'_> {
         // TRE of the new noise alone: the fit's TRE rescaled from its σ to σ_n, plus what
         // the validation does not see (B axes, as the TRE's up to the ΔT's rotation of a
         // hundredth of a degree). Q is a 95 % radius: an independent addition's 95 %
@@ -1067,15 +1138,55 @@ impl RehearsalModel {
         } else {
             0.0
         };
-        let added = self.fit.position_covariance(&x) * scale
-            + self.unseen.covariance(b_t_p, &x, &self.centroid);
-        (self.rehearsed_95_mm.powi(2) + radius_95(&added).powi(2)).sqrt()
+        Predictor {
+            model: self,
+            b_t_p: (
+                b_t_p.rotation.to_rotation_matrix().into_inner(),
+                b_t_p.translation.vector,
+            ),
+            fit: (
+                self.fit
+                    .transform
+                    .rotation
+                    .to_rotation_matrix()
+                    .into_inner(),
+                self.fit.transform.translation.vector,
+            ),
+            scale,
+            unseen: self.unseen.at(b_t_p),
+        }
     }
 
     /// Whether the readings agree with the rehearsal:
     /// σ_n ≤ [`MAX_CHANGE_FACTOR`]·`scanner_sigma_mm`.
     pub fn consistent(&self, scanner_sigma_mm: f64) -> bool {
         self.sigma_new_mm <= MAX_CHANGE_FACTOR * scanner_sigma_mm
+    }
+}
+
+/// [`RehearsalModel::predicted_95`] at the holes of one station
+/// ([`RehearsalModel::predictor`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Predictor<'m> {
+    model: &'m RehearsalModel,
+    /// B_T_P and the fit's transform as rotation matrix and translation.
+    b_t_p: (Matrix3<f64>, Vector3<f64>),
+    fit: (Matrix3<f64>, Vector3<f64>),
+    /// (σ_n / σ)².
+    scale: f64,
+    unseen: UnseenAt,
+}
+
+impl Predictor<'_> {
+    /// Predicted 95 % error (mm) at hole `p` (in {P}).
+    pub fn at(&self, p: &Vector3<f64>) -> f64 {
+        let m = self.model;
+        let x = self.b_t_p.0 * p + self.b_t_p.1;
+        // RigidFit::position_covariance at x, with the fit's rotation as a matrix.
+        let b = skew(&(self.fit.0 * x + self.fit.1 - m.fit.centroid));
+        let tre = b * m.fit.rotation_covariance * b.transpose() + m.fit.centroid_covariance;
+        let added = tre * self.scale + self.unseen.covariance(&x, &m.centroid);
+        (m.rehearsed_95_mm.powi(2) + radius_95(&added).powi(2)).sqrt()
     }
 }
 
@@ -1530,6 +1641,83 @@ mod tests {
             assert!((s[(i, i)] - 0.0225).abs() < 0.0225 * 0.25, "{s}");
         }
         assert!(positioning_covariance(&nominal[..2], &measured[..2]).is_none());
+    }
+
+    /// The predictor (rotations as matrices, the product best-fit's blocks turned into B
+    /// once) against the direct formulas: `product_position_covariance`'s propagation and
+    /// `RigidFit::position_covariance`. Each product rounds to a few ulp of its largest
+    /// term, so the covariances agree to 64 ulp of |u|²‖A‖ + 2|u|‖B‖ + ‖D‖ (u the hole's
+    /// offset from {P}'s origin); r95² = g·χ²ₕ moves by at most 8·√3 times the covariance's
+    /// change (χ²₃ 95 % < 8), and r = √(Q² + r95²) by that over 2r.
+    #[test]
+    fn the_predictor_is_the_direct_formula_to_rounding() {
+        let p: Vec<Vector3<f64>> = panel(3, 2);
+        let m_t_p = Isometry3::new(
+            Vector3::new(9000.0, 4000.0, 200.0),
+            Vector3::new(0.01, -0.02, 1.3),
+        );
+        let b_t_p = Isometry3::new(
+            Vector3::new(2500.0, -900.0, 400.0),
+            Vector3::new(0.002, 0.001, 0.4),
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let noisy = |t: &Isometry3<f64>, rng: &mut ChaCha8Rng| -> Vec<Vector3<f64>> {
+            p.iter()
+                .map(|x| (t * Point3::from(*x)).coords + Vector3::from_fn(|_, _| 0.03 * nrm(rng)))
+                .collect()
+        };
+        let product =
+            rigid_fit(&p, &noisy(&m_t_p, &mut rng), None, &FitOptions::default()).unwrap();
+        let x_of = |h: &Vector3<f64>| (b_t_p * Point3::from(*h)).coords;
+        let xs: Vec<Vector3<f64>> = p.iter().map(x_of).collect();
+        let dt = Isometry3::new(Vector3::new(2.0, -1.5, 0.5), Vector3::new(1e-3, 0.0, 2e-3));
+        // Rehearsal readings at the holes (B), then the re-entry's with fresh noise.
+        let jitter =
+            |v: &Vector3<f64>, rng: &mut ChaCha8Rng| v + Vector3::from_fn(|_, _| 0.03 * nrm(rng));
+        let q0: Vec<Vector3<f64>> = xs.iter().map(|x| jitter(x, &mut rng)).collect();
+        let q: Vec<Vector3<f64>> = q0
+            .iter()
+            .map(|v| jitter(&(dt * Point3::from(*v)).coords, &mut rng))
+            .collect();
+        let fit = rigid_fit(&xs, &q, None, &FitOptions::default()).unwrap();
+        let validation: Vec<(Vector3<f64>, Vector3<f64>)> = p
+            .iter()
+            .map(|h| (*h, Vector3::new(0.05, -0.02, 0.01)))
+            .collect();
+        let unseen = UnseenBudget {
+            product: Some((product.covariance, product.transform)),
+            tcp_offset_sigma_mm: 0.02,
+            part_strain_sigma: 23e-6,
+        };
+        let m = RehearsalModel::new(&xs, &q0, &q, &fit, &b_t_p, &validation)
+            .unwrap()
+            .with_unseen(unseen);
+        assert!(m.sigma_new_mm > 0.0, "{m:?}");
+        let c6 = &product.covariance;
+        let norm = |i: usize, j: usize| c6.fixed_view::<3, 3>(i, j).norm();
+        let predictor = m.predictor(&b_t_p);
+        for h in panel(5, 4) {
+            let x = x_of(&h);
+            let u = (x - b_t_p.translation.vector).norm();
+            let bound =
+                64.0 * f64::EPSILON * (u * u * norm(0, 0) + 2.0 * u * norm(0, 3) + norm(3, 3));
+            let direct = product_position_covariance(c6, &product.transform, &b_t_p, &x);
+            let ours = ProductInBase::new(c6, &product.transform, &b_t_p).at(&x);
+            assert!((ours - direct).norm() <= bound, "{ours} vs {direct}");
+            let scale = (m.sigma_new_mm / m.fit.sigma_mm).powi(2);
+            let added = m.fit.position_covariance(&x) * scale
+                + Matrix3::identity() * 0.02f64.powi(2)
+                + (x - m.centroid) * (x - m.centroid).transpose() * 23e-6f64.powi(2)
+                + direct;
+            let r = (m.rehearsed_95_mm.powi(2) + radius_95(&added).powi(2)).sqrt();
+            let tol = 8.0 * 3f64.sqrt() * bound / (2.0 * r);
+            assert!(
+                (predictor.at(&h) - r).abs() <= tol,
+                "{} vs {r}",
+                predictor.at(&h)
+            );
+            assert_eq!(predictor.at(&h), m.predicted_95(&b_t_p, &h));
+        }
     }
 
     #[test]
