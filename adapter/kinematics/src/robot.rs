@@ -419,12 +419,11 @@ impl RobotModel {
         status: u8,
         current: &[f64; 6],
     ) -> Option<IkSolution> {
-        match self.solve_in_status(base_t_flange, status) {
+        let mut principal = [[0.0; 6]; 8];
+        match self.solve_in_status(base_t_flange, status, &mut principal) {
             // Every solution of solve_in_status has that Status (its bits were computed
             // from the same candidates as status_turn's).
-            Some((principal, n)) => {
-                self.nearest_variant(&principal[..n], status, status < 8, current)
-            }
+            Some(n) => self.nearest_variant(&principal[..n], status, status < 8, current),
             None => self.nearest_variant(&self.solve(base_t_flange, None), status, false, current),
         }
     }
@@ -573,20 +572,33 @@ impl RobotModel {
     /// `None` when the result could differ from filtering `solve`'s list — two branches
     /// within its duplicate test of each other in A1..A3, or two flips in A5, or a joint
     /// with several ±360° candidates among A2, A3, A5 — and the caller must use `solve`.
-    fn solve_in_status(&self, pose: &Transform, status: u8) -> Option<([[f64; 6]; 8], usize)> {
+    /// The solutions are written to `out` (not returned: moving the arrays through the
+    /// `?`s copied 400 bytes per IK), their number returned.
+    fn solve_in_status(
+        &self,
+        pose: &Transform,
+        status: u8,
+        out: &mut [[f64; 6]; 8],
+    ) -> Option<usize> {
         let g = &self.geometry;
         let rot = pose.rotation.to_rotation_matrix();
         let r = rot.matrix();
         let p = pose.translation.vector;
         let w = p - g.flange_offset * r.column(0);
-        let (arms, n_arms) = self.branches_in_status(&w, status)?;
-        self.wrists_in_status(r, &arms[..n_arms], status)
+        let mut arms = [([0.0; 3], [0.0; 3], false); 4];
+        let n_arms = self.branches_in_status(&w, status, &mut arms)?;
+        self.wrists_in_status(r, &arms[..n_arms], status, out)
     }
 
     /// The shoulder/elbow branches of [`solve_in_status`](Self::solve_in_status) for the
     /// wrist centre `w`, in `solve`'s order (see [`Branch`]); `None` when two of them
     /// are within `solve`'s duplicate test or a joint has several candidates.
-    fn branches_in_status(&self, w: &Vector3<f64>, status: u8) -> Option<([Branch; 4], usize)> {
+    fn branches_in_status(
+        &self,
+        w: &Vector3<f64>,
+        status: u8,
+        arms: &mut [Branch; 4],
+    ) -> Option<usize> {
         let g = &self.geometry;
         let rho = (w.x * w.x + w.y * w.y).sqrt();
         let q1_front = if rho < SINGULAR_EPS {
@@ -607,7 +619,6 @@ impl RobotModel {
         // The shoulder/elbow branches in solve's order: angles in rad, in degrees, and
         // whether the Status bits 0 and 1 of the branch are those wanted (an elbow with
         // the other bit 1 is not solved further: its A2 is NaN).
-        let mut arms = [([0.0; 3], [0.0; 3], false); 4];
         let mut n_arms = 0;
         for &(q1, radial) in shoulders {
             let (u, v) = (radial - g.a2_offset, w.z - g.a2_height);
@@ -647,7 +658,7 @@ impl RobotModel {
                 n_arms += 1;
             }
         }
-        Some((arms, n_arms))
+        Some(n_arms)
     }
 
     /// The wrists of the wanted branches `arms` for the flange rotation `r`, those with
@@ -658,8 +669,8 @@ impl RobotModel {
         r: &Matrix3<f64>,
         arms: &[Branch],
         status: u8,
-    ) -> Option<([[f64; 6]; 8], usize)> {
-        let mut out = [[0.0; 6]; 8];
+        out: &mut [[f64; 6]; 8],
+    ) -> Option<usize> {
         let mut n = 0;
         let mut push = |q: [f64; 6], out: &mut [[f64; 6]; 8]| {
             if !out[..n].iter().any(|o| same_joints(o, &q)) {
@@ -684,7 +695,7 @@ impl RobotModel {
                 for (q4, q5, q6) in wrist(&m, None) {
                     let q = [q1, q2, q3, q4, q5, q6].map(|x| wrap_deg(x.to_degrees()));
                     match self.single_candidate(4, q[4])? {
-                        Some(a5) if wrist_status_bit(a5) == status & 4 => push(q, &mut out),
+                        Some(a5) if wrist_status_bit(a5) == status & 4 => push(q, out),
                         _ => {}
                     }
                 }
@@ -715,10 +726,10 @@ impl RobotModel {
                     wrap_deg(b.to_degrees()),
                     wrap_deg((-c).to_degrees()),
                 ];
-                push(q, &mut out);
+                push(q, out);
             }
         }
-        Some((out, n))
+        Some(n)
     }
 
     fn solution(&self, joints: [f64; 6]) -> IkSolution {
