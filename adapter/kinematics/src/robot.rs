@@ -285,8 +285,9 @@ impl RobotModel {
     /// The height gradient of a point fixed in the flange frame (`point`, mm): ∂z/∂qᵢ in
     /// the base, mm per rad, at the joints given by their sines and cosines — the z row of
     /// [`point_jacobian`](Self::point_jacobian) to rounding. (aᵢ × (p − oᵢ))·ẑ with
-    /// p − oᵢ from a pass up from the flange (a vector per joint) and the base's ẑ in each
-    /// joint's frame from a pass down (a row vector), not the frames of the whole chain:
+    /// p − oᵢ from a pass from the flange back to the base (a vector per joint, as
+    /// [`Links::point`]) and the base's ẑ in each joint's frame from a pass from the base
+    /// out (a row vector), not the frames of the whole chain:
     /// the payload's gravity torques of a simulated placement need only this row.
     pub fn point_height_gradient(&self, trig: &JointTrig, point: &Point3<f64>) -> [f64; 6] {
         // The nominal links only translate.
@@ -1029,8 +1030,8 @@ impl Links {
 
     /// Where this chain puts `point` (flange frame, mm) at the joints of `trig`, in the
     /// base: the position of `flange(trig) * point` to rounding, multiplied out from the
-    /// flange down (`L0·Rot1·(L1·…·(Rot6·(L6·p)))`): a vector per step instead of a frame,
-    /// about a third of the flops.
+    /// flange back to the base (`L0·Rot1·(L1·…·(Rot6·(L6·p)))`): a vector per step
+    /// instead of a frame, about a third of the flops.
     pub fn point(&self, trig: &JointTrig, point: &Vector3<f64>) -> Vector3<f64> {
         let mut v = self.link_times(6, point);
         for i in (0..6).rev() {
@@ -1271,7 +1272,7 @@ impl PerturbedModel {
     /// turned angles, commanded angles plus [`offset_trig`](Self::offset_trig). The
     /// position of `fk_with_links(links, joints) * point` to rounding (the same chain,
     /// angles added instead of sin/cos of their sum, [`Links::point`]'s pass from the
-    /// flange down, no quaternion).
+    /// flange back to the base, no quaternion).
     pub fn point_at(&self, links: &Links, trig: &JointTrig, point: &Vector3<f64>) -> Vector3<f64> {
         links.point(trig, point)
     }
@@ -1527,8 +1528,8 @@ mod tests {
         }
     }
 
-    /// The passes from the flange down agree with the frames multiplied out from the base
-    /// to rounding: each of the 13 steps rounds a few ulp of values below the arm's reach
+    /// The passes from the flange back to the base agree with the frames multiplied out
+    /// from the base to rounding: each of the 13 steps rounds a few ulp of values below the arm's reach
     /// plus the point's offset (< 4000 mm), so 64 ulp of that bounds the sum.
     #[test]
     fn flange_down_passes_agree_with_the_chain() {
