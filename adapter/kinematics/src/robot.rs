@@ -244,47 +244,9 @@ impl RobotModel {
         self.fk(joints_deg) * tool
     }
 
-    /// A point fixed in the flange frame (`point`, mm) at the joints (degrees), in the
-    /// base — `fk(joints_deg) * point` to rounding (the same chain, without `fk`'s
-    /// conversion of its rotation to a quaternion) — and its derivative by each joint
-    /// angle, mm per rad: column i is aᵢ × (p − oᵢ), with aᵢ the unit axis of joint i and
-    /// oᵢ the origin of its frame, both in the base, from the same pass down the chain
-    /// (the positional part of the geometric Jacobian).
-    pub fn point_jacobian(
-        &self,
-        joints_deg: &[f64; 6],
-        point: &Point3<f64>,
-    ) -> (Vector3<f64>, [Vector3<f64>; 6]) {
-        self.point_jacobian_trig(&JointTrig::of_deg(joints_deg), point)
-    }
-
-    /// [`point_jacobian`](Self::point_jacobian) at the joints given by their sines and
-    /// cosines.
-    pub fn point_jacobian_trig(
-        &self,
-        trig: &JointTrig,
-        point: &Point3<f64>,
-    ) -> (Vector3<f64>, [Vector3<f64>; 6]) {
-        let links = Links::nominal(&self.geometry);
-        let mut f = Frame {
-            r: links.rot[0],
-            t: links.trans[0],
-        };
-        let mut axes = [(Vector3::zeros(), Vector3::zeros()); 6];
-        for (i, (s, c)) in trig.0.iter().enumerate() {
-            // Joint i turns about its axis in the frame f (before its rotation), through
-            // f's origin.
-            let (k, sign) = AXIS[i];
-            axes[i] = (f.r.column(k) * sign, f.t);
-            f.step_trig(&links, i, *s, *c);
-        }
-        let p = f.r * point.coords + f.t;
-        (p, axes.map(|(a, o)| a.cross(&(p - o))))
-    }
-
     /// The height gradient of a point fixed in the flange frame (`point`, mm): ∂z/∂qᵢ in
     /// the base, mm per rad, at the joints given by their sines and cosines — the z row of
-    /// [`point_jacobian`](Self::point_jacobian) to rounding. (aᵢ × (p − oᵢ))·ẑ with
+    /// the point's Jacobian (aᵢ × (p − oᵢ) per joint) to rounding. (aᵢ × (p − oᵢ))·ẑ with
     /// p − oᵢ from a pass from the flange back to the base (a vector per joint, as
     /// [`Links::point`]) and the base's ẑ in each joint's frame from a pass from the base
     /// out (a row vector), not the frames of the whole chain:
@@ -1255,26 +1217,11 @@ impl PerturbedModel {
         self.fk(joints_deg) * tool
     }
 
-    /// [`fk_with_links`](Self::fk_with_links) at the joints given by `trig`: the sines
-    /// and cosines of the turned angles, commanded angles plus the zero offsets (to
-    /// rounding the same pose).
-    pub fn fk_trig(&self, links: &Links, trig: &JointTrig) -> Transform {
-        links.flange(trig)
-    }
-
-    /// The sines and cosines of the zero offsets, for [`point_at`](Self::point_at).
+    /// The sines and cosines of the zero offsets: added to the commanded joints' (with
+    /// [`JointTrig::plus`]), the turned angles [`Links::point`] and [`Links::flange`]
+    /// take for this arm's [`links`](Self::links).
     pub fn offset_trig(&self) -> JointTrig {
         JointTrig::of_deg(&self.errors.joint_offsets_deg)
-    }
-
-    /// Where the real arm puts `point` (flange frame, mm), in the base, with the links of
-    /// [`links`](Self::links) and the joints given by `trig`: the sines and cosines of the
-    /// turned angles, commanded angles plus [`offset_trig`](Self::offset_trig). The
-    /// position of `fk_with_links(links, joints) * point` to rounding (the same chain,
-    /// angles added instead of sin/cos of their sum, [`Links::point`]'s pass from the
-    /// flange back to the base, no quaternion).
-    pub fn point_at(&self, links: &Links, trig: &JointTrig, point: &Vector3<f64>) -> Vector3<f64> {
-        links.point(trig, point)
     }
 }
 
@@ -1487,6 +1434,33 @@ mod tests {
         assert!(found > poses.len(), "{found} of {}", poses.len());
     }
 
+    /// The reference for the height gradient: a point fixed in the flange frame (mm) in
+    /// the base — `fk * point` to rounding — and its derivative by each joint angle, mm
+    /// per rad: column i is aᵢ × (p − oᵢ), aᵢ the unit axis of joint i and oᵢ the origin
+    /// of its frame, both in the base, from the frames of the chain multiplied out from
+    /// the base (the positional part of the geometric Jacobian).
+    fn point_jacobian(
+        m: &RobotModel,
+        trig: &JointTrig,
+        point: &Point3<f64>,
+    ) -> (Vector3<f64>, [Vector3<f64>; 6]) {
+        let links = Links::nominal(&m.geometry);
+        let mut f = Frame {
+            r: links.rot[0],
+            t: links.trans[0],
+        };
+        let mut axes = [(Vector3::zeros(), Vector3::zeros()); 6];
+        for (i, (s, c)) in trig.0.iter().enumerate() {
+            // Joint i turns about its axis in the frame f (before its rotation), through
+            // f's origin.
+            let (k, sign) = AXIS[i];
+            axes[i] = (f.r.column(k) * sign, f.t);
+            f.step_trig(&links, i, *s, *c);
+        }
+        let p = f.r * point.coords + f.t;
+        (p, axes.map(|(a, o)| a.cross(&(p - o))))
+    }
+
     /// The point Jacobian against forward differences of the FK: a step h (rad) of joint
     /// i moves the point by h·J_i + e with |e| ≤ h²/2·|p − oᵢ| (the second derivative
     /// aᵢ × (aᵢ × (p − oᵢ)) is at most the distance from the joint's origin) plus the FK's
@@ -1500,7 +1474,7 @@ mod tests {
         let h = h_deg.to_radians();
         for _ in 0..2000 {
             let q = random_joints(&m, &mut rng);
-            let (p, jac) = m.point_jacobian(&q, &point);
+            let (p, jac) = point_jacobian(&m, &JointTrig::of_deg(&q), &point);
             // The same chain; `fk` also turns its rotation matrix into a quaternion.
             let fk_p = (m.fk(&q) * point).coords;
             assert!(
@@ -1556,7 +1530,7 @@ mod tests {
             let chained = (links.flange(&trig) * point).coords;
             let down = links.point(&trig, &point.coords);
             assert!((down - chained).norm() <= tol, "{q:?}: {down} vs {chained}");
-            let (_, jac) = m.point_jacobian_trig(&trig, &point);
+            let (_, jac) = point_jacobian(&m, &trig, &point);
             let grad = m.point_height_gradient(&trig, &point);
             for i in 0..6 {
                 assert!(

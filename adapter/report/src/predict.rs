@@ -107,6 +107,7 @@ pub fn per_hole(input: &PredictionInput<'_>, work: &[Hole]) -> Option<Vec<f64>> 
         Some(s) if input.sigma_mm > 0.0 => (s / input.sigma_mm).powi(2),
         _ => 0.0,
     };
+    let unseen = input.unseen.at(&input.product_in_base);
     Some(
         work.iter()
             .map(|h| {
@@ -115,8 +116,7 @@ pub fn per_hole(input: &PredictionInput<'_>, work: &[Hole]) -> Option<Vec<f64>> 
                 match q {
                     None => radius_95(&cov),
                     Some((q, c)) => {
-                        let added =
-                            cov * scale + input.unseen.covariance(&input.product_in_base, &x, &c);
+                        let added = cov * scale + unseen.covariance(&x, &c);
                         (q * q + reentry_station::advisor::radius_95(&added).powi(2)).sqrt()
                     }
                 }
